@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use hamer::data::sample::Sample;
 use hamer::data::store;
-use hamer::data::synth::{Domain, DomainShare, HandModels, SynthConfig, World};
+use hamer::data::synth::{Domain, DomainShare, HandModels, SynthConfig};
 use hamer::evaluate::{evaluate, EvalOptions};
 use hamer::model::{BackboneSpec, Hamer};
 use hamer::train::{mean_pose_model, train, RunDir, RunOptions, TrainSummary};
@@ -71,19 +71,15 @@ fn say(msg: impl AsRef<str>) {
 fn dataset(root: &Path, name: &str, cfg: &SynthConfig) -> Result<Vec<Sample>> {
     let hash = store::config_hash(cfg);
     let dir = root.join(format!("{name}-{}", &hash[..12]));
-    if let Some(index) = store::find_existing(&dir, &hash)? {
-        say(format!("data {name}: re-using {} samples in {}", index.count, dir.display()));
-        return Ok(store::read_all(&dir, &index)?);
+    let made = store::generate_or_reuse(&dir, cfg, HandModels::builtin()?)?;
+    let n = made.index.count;
+    if made.reused {
+        say(format!("data {name}: re-using {n} samples in {}", dir.display()));
+    } else {
+        let dt = made.seconds;
+        say(format!("data {name}: generated {n} samples in {dt:.1} s ({:.0} samples/s)", n as f64 / dt.max(1e-9)));
     }
-    let t0 = Instant::now();
-    let world = World::new(cfg.clone(), HandModels::builtin()?)?;
-    let domains: Vec<String> = Domain::ALL.iter().map(|d| d.name().to_string()).collect();
-    let shard = 512;
-    let shards = (0..cfg.count.div_ceil(shard)).map(|k| world.generate(k * shard..((k + 1) * shard).min(cfg.count)).map_err(|e| store::StoreError::Sample { index: k * shard, message: e.to_string() }));
-    let index = store::write_dataset(&dir, &serde_json::to_value(cfg)?, &hash, &domains, cfg.store_vertices, shards)?;
-    let dt = t0.elapsed().as_secs_f64();
-    say(format!("data {name}: generated {} samples in {dt:.1} s ({:.0} samples/s)", index.count, index.count as f64 / dt.max(1e-9)));
-    Ok(store::read_all(&dir, &index)?)
+    Ok(store::read_all(&dir, &made.index)?)
 }
 
 /// The evaluation of one model on every test domain, as a report row.

@@ -2,6 +2,9 @@
 //!
 //! ```text
 //! hamer metrics --pred pred.json --gt gt.json --out metrics.json
+//! hamer synth --domain studio --count 200 --image-size 128 --out data/studio
+//! hamer train --config tiny --data data/studio --out runs/tiny
+//! hamer eval --checkpoint runs/tiny/model.safetensors --dataset data/studio --out results/tiny
 //! hamer help metrics
 //! ```
 

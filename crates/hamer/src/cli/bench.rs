@@ -1,30 +1,96 @@
-//! `hamer bench`: wall time and peak memory of the network (backbone + head)
-//! forward pass with random weights, without gradients, at several batch sizes.
+//! `hamer bench`: throughput numbers, printed as Markdown tables.
+//!
+//! Modes (`--mode`):
+//! - `forward` (the default): wall time and peak memory of the network (backbone +
+//!   head) forward pass with random weights, without gradients, at several batch sizes;
+//! - `synth`: synthetic-world generation samples/s per domain (rayon);
+//! - `loader`: training-batch samples/s (crop + augment + batch) from an in-memory set;
+//! - `train`: trainer samples/s (optimizer steps/s x batch) of the CPU training presets,
+//!   timed through [`hamer::train::train`] itself.
+//!
+//! Each prints the machine first (cores, CPU model, thread counts, load average).
+
+use std::sync::Arc;
+use std::time::Instant;
 
 use anyhow::{bail, Context};
-use clap::Args;
+use clap::{Args, ValueEnum};
+use hamer::data::augment::AugmentConfig;
+use hamer::data::loader::{make_batch, LoaderConfig};
+use hamer::data::sample::Sample;
+use hamer::data::synth::{Domain, HandModels, SynthConfig, World};
 use hamer::model::{Config, Hamer};
+use hamer::train::{train, RunDir, RunOptions};
 use tch::{Device, Kind, Tensor};
 
-/// Time the network forward pass (random weights) and report peak memory.
+use super::presets::{train_preset, TRAIN_PRESETS};
+
+/// What to measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Mode {
+    /// Network forward pass (no gradients), per batch size.
+    Forward,
+    /// Synthetic-world generation, per domain.
+    Synth,
+    /// Training batches (crop + augment + batch) from memory, per batch size.
+    Loader,
+    /// Training steps of the CPU presets, per preset and batch size.
+    Train,
+}
+
+/// Throughput benchmarks: network forward pass (default), data generation, loader, training.
 ///
-/// For each batch size: one warm-up pass, then `--runs` timed passes; the median,
-/// minimum and maximum wall time and the process's peak resident memory so far
-/// (`VmHWM` of /proc/self/status) are printed as a table.
+/// `--mode forward`: for each batch size one warm-up pass, then `--runs` timed passes of
+/// the network with random weights; the median, minimum and maximum wall time and the
+/// process's peak resident memory so far (`VmHWM` of /proc/self/status).
+///
+/// `--mode synth`: per domain, `--runs` batches of `--count` samples of `--image-size`
+/// px at `--spp` (after one warm-up batch), generated in parallel; median samples/s.
+///
+/// `--mode loader`: `--steps` training batches per run from an in-memory set of 64
+/// training-mixture samples (`--image-size` px frames, `--crop-size` px crops, the
+/// paper's augmentation); median samples/s over `--runs` runs.
+///
+/// `--mode train`: per preset of `--train-presets` and batch size, `--runs` calls of the
+/// trainer of `1 + --steps` steps each on 64 in-memory studio samples (adversarial
+/// term on, as in the presets); the first step of each call is a warm-up. Step times
+/// come from the trainer's own log (metrics.jsonl, every step); the median step time
+/// gives steps/s and samples/s = steps/s x batch.
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Examples:\n  hamer bench                       # ViT-H + head, batch 1 and 8, 3 runs\n  hamer bench --preset small --batch-sizes 1,8,32 --runs 5"
+    after_help = "Examples:\n  hamer bench                       # ViT-H + head, batch 1 and 8, 3 runs\n  hamer bench --preset small --batch-sizes 1,8,32 --runs 5\n  hamer bench --mode synth --count 32 --runs 3\n  hamer bench --mode loader --batch-sizes 16,64\n  hamer bench --mode train --train-presets tiny,cpu_resnet,cpu_vit --batch-sizes 16"
 )]
 pub struct BenchArgs {
-    /// Model preset (hamer, hamer_resnet50, small, small_resnet, tiny).
+    /// What to measure.
+    #[arg(long, value_enum, default_value_t = Mode::Forward)]
+    mode: Mode,
+    /// Model preset of --mode forward (hamer, hamer_resnet50, small, small_resnet, tiny).
     #[arg(long, default_value = "hamer")]
     preset: String,
-    /// Comma-separated batch sizes.
-    #[arg(long, default_value = "1,8", value_delimiter = ',')]
-    batch_sizes: Vec<i64>,
-    /// Timed runs per batch size (after one warm-up run).
+    /// Comma-separated batch sizes (default: 1,8 for forward, 16 for loader and train).
+    #[arg(long, value_delimiter = ',')]
+    batch_sizes: Option<Vec<i64>>,
+    /// Timed runs per row (forward and synth after one warm-up run).
     #[arg(long, default_value_t = 3)]
     runs: usize,
+    /// Training presets of --mode train (see `hamer train --print-config`).
+    #[arg(long, value_delimiter = ',', default_value = "tiny,cpu_resnet,cpu_vit,small_resnet,small")]
+    train_presets: Vec<String>,
+    /// Samples per generated batch (--mode synth).
+    #[arg(long, default_value_t = 32)]
+    count: usize,
+    /// Frame side in pixels of generated samples (--mode synth and loader).
+    #[arg(long, default_value_t = 128)]
+    image_size: u32,
+    /// Anti-aliasing samples per pixel (--mode synth).
+    #[arg(long, default_value_t = 1)]
+    spp: u32,
+    /// Crop side in pixels (--mode loader).
+    #[arg(long, default_value_t = 128)]
+    crop_size: usize,
+    /// Batches per loader run, or timed steps per trainer call (--mode loader and train).
+    #[arg(long, default_value_t = 8)]
+    steps: usize,
     /// libtorch intra-op threads (default: libtorch's choice).
     #[arg(long)]
     threads: Option<i32>,
@@ -41,8 +107,63 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
+/// The middle value, or the mean of the two middle values for an even count.
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(|a, c| a.total_cmp(c));
+    let n = values.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    }
+}
+
+/// One line naming the machine: logical cores, CPU model, thread pools, load average.
+fn machine() -> String {
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into());
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map_or("n/a".into(), |t| t.split_whitespace().take(3).collect::<Vec<_>>().join(" "));
+    format!(
+        "machine: {cores} logical cores ({cpu}), {} rayon threads, {} libtorch threads, load average {load}",
+        rayon::current_num_threads(),
+        tch::get_num_threads()
+    )
+}
+
 /// Runs `hamer bench`.
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    if args.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    if let Some(n) = args.threads {
+        tch::set_num_threads(n);
+    }
+    match args.mode {
+        Mode::Forward => forward(&args),
+        Mode::Synth => synth(&args),
+        Mode::Loader => loader(&args),
+        Mode::Train => train_steps(&args),
+    }
+}
+
+fn batch_sizes(args: &BenchArgs, default: &[i64]) -> anyhow::Result<Vec<i64>> {
+    let sizes = args.batch_sizes.clone().unwrap_or_else(|| default.to_vec());
+    if sizes.is_empty() || sizes.iter().any(|&b| b < 1) {
+        bail!("every batch size must be at least 1, got {sizes:?}");
+    }
+    Ok(sizes)
+}
+
+/// `--mode forward`.
+fn forward(args: &BenchArgs) -> anyhow::Result<()> {
     let config = Config::preset(&args.preset).with_context(|| {
         format!(
             "unknown preset {:?} (expected one of {:?})",
@@ -50,13 +171,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             Config::PRESETS
         )
     })?;
-    if args.runs == 0 || args.batch_sizes.iter().any(|&b| b < 1) {
-        bail!("--runs and every batch size must be at least 1");
-    }
+    let batch_sizes = batch_sizes(args, &[1, 8])?;
     let device = vit::device::parse_device(&args.device)?;
-    if let Some(n) = args.threads {
-        tch::set_num_threads(n);
-    }
     tch::manual_seed(0);
     let mano = mano::ManoModel::builtin(mano::Side::Right);
     let model = Hamer::new(&config, &mano, device)?;
@@ -66,6 +182,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         .iter()
         .map(|t| t.numel() as i64)
         .sum();
+    println!("{}", machine());
     println!(
         "preset {} ({:.1} M parameters), device {:?}, {} threads, {} timed runs after 1 warm-up",
         args.preset,
@@ -76,7 +193,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     );
     println!("| batch | median s | min s | max s | median s / image | peak RSS MiB |");
     println!("|---:|---:|---:|---:|---:|---:|");
-    for &b in &args.batch_sizes {
+    for &b in &batch_sizes {
         let img = Tensor::randn([b, 3, 256, 256], (Kind::Float, device));
         let mut times = Vec::with_capacity(args.runs);
         for run in 0..=args.runs {
@@ -91,14 +208,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 times.push(start.elapsed().as_secs_f64());
             }
         }
-        times.sort_by(|a, c| a.total_cmp(c));
-        let n = times.len();
-        // The middle value, or the mean of the two middle values for an even count.
-        let median = if n % 2 == 1 {
-            times[n / 2]
-        } else {
-            (times[n / 2 - 1] + times[n / 2]) / 2.0
-        };
+        let median = median(&mut times);
         let peak = peak_rss_mib().map_or("n/a".to_string(), |m| format!("{m:.0}"));
         println!(
             "| {b} | {median:.3} | {:.3} | {:.3} | {:.3} | {peak} |",
@@ -108,4 +218,188 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// `--mode synth`.
+fn synth(args: &BenchArgs) -> anyhow::Result<()> {
+    if args.count == 0 {
+        bail!("--count must be at least 1");
+    }
+    println!("{}", machine());
+    println!(
+        "synthetic generation: {} px frames, spp {}, batches of {} samples, {} timed batches after 1 warm-up per domain",
+        args.image_size, args.spp, args.count, args.runs
+    );
+    println!("| domain | median samples/s | min samples/s | max samples/s | median ms / sample |");
+    println!("|---|---:|---:|---:|---:|");
+    for domain in Domain::ALL {
+        let mut cfg = SynthConfig::single(domain, 0, args.count * (args.runs + 1), args.image_size);
+        cfg.spp = args.spp;
+        cfg.validate().context("checking the synthetic configuration")?;
+        let world = World::new(cfg, HandModels::builtin()?)?;
+        let mut rates = Vec::with_capacity(args.runs);
+        for run in 0..=args.runs {
+            let start = Instant::now();
+            let samples = world.generate(run * args.count..(run + 1) * args.count)?;
+            let dt = start.elapsed().as_secs_f64();
+            if run > 0 {
+                rates.push(samples.len() as f64 / dt.max(1e-9));
+            }
+        }
+        let med = median(&mut rates);
+        println!("| {} | {med:.1} | {:.1} | {:.1} | {:.2} |", domain.name(), rates[0], rates[rates.len() - 1], 1000.0 / med);
+    }
+    Ok(())
+}
+
+/// In-memory samples for the loader and trainer benchmarks.
+fn samples(cfg: SynthConfig) -> anyhow::Result<Vec<Sample>> {
+    let n = cfg.count;
+    Ok(World::new(cfg, HandModels::builtin()?)?.generate(0..n)?)
+}
+
+/// `--mode loader`.
+fn loader(args: &BenchArgs) -> anyhow::Result<()> {
+    let batch_sizes = batch_sizes(args, &[16])?;
+    if args.steps == 0 || !(16..=1024).contains(&args.crop_size) {
+        bail!("--steps must be at least 1 and --crop-size in 16..=1024");
+    }
+    let mut cfg = SynthConfig::training(0, 64, args.image_size);
+    cfg.spp = 1;
+    let set = samples(cfg)?;
+    let indices: Vec<usize> = (0..set.len()).collect();
+    println!("{}", machine());
+    println!(
+        "loader: {} in-memory samples ({} px frames) -> {} px crops, paper augmentation, {} batches per run, {} runs",
+        set.len(),
+        args.image_size,
+        args.crop_size,
+        args.steps,
+        args.runs
+    );
+    println!("| batch | median samples/s | min samples/s | max samples/s | median ms / batch |");
+    println!("|---:|---:|---:|---:|---:|");
+    for &b in &batch_sizes {
+        let lc = LoaderConfig { seed: 0, batch_size: b as usize, crop_size: args.crop_size, rescale_factor: 2.0, augment: AugmentConfig::hamer() };
+        // Warm-up: first touches of the sample images and the rayon pool.
+        let _ = make_batch(&set, &indices, &lc, 0);
+        let mut rates = Vec::with_capacity(args.runs);
+        for run in 0..args.runs {
+            let start = Instant::now();
+            let mut made = 0;
+            for k in 0..args.steps {
+                made += make_batch(&set, &indices, &lc, 1 + run * args.steps + k).size;
+            }
+            rates.push(made as f64 / start.elapsed().as_secs_f64().max(1e-9));
+        }
+        let med = median(&mut rates);
+        println!("| {b} | {med:.1} | {:.1} | {:.1} | {:.1} |", rates[0], rates[rates.len() - 1], 1000.0 * b as f64 / med);
+    }
+    Ok(())
+}
+
+/// Per-step wall times from a trainer log: the log's `samples_per_s` is the rate
+/// since the call started, so step `k` ended `k * batch / rate` seconds in.
+fn step_times(metrics: &str, batch: usize) -> anyhow::Result<Vec<f64>> {
+    let mut ends = Vec::new();
+    for line in metrics.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).context("parsing the trainer's metrics.jsonl")?;
+        if let (Some(step), Some(rate)) = (v["step"].as_u64(), v["samples_per_s"].as_f64()) {
+            ends.push((step, step as f64 * batch as f64 / rate.max(1e-12)));
+        }
+    }
+    ends.sort_by_key(|e| e.0);
+    // Steps 2.. only: the first includes the warm-up (allocation, first kernels).
+    Ok(ends.windows(2).map(|w| (w[1].1 - w[0].1) / (w[1].0 - w[0].0) as f64).collect())
+}
+
+/// `--mode train`.
+fn train_steps(args: &BenchArgs) -> anyhow::Result<()> {
+    let batch_sizes = batch_sizes(args, &[16])?;
+    if args.steps == 0 {
+        bail!("--steps must be at least 1");
+    }
+    let device = vit::device::parse_device(&args.device)?;
+    let mut configs = Vec::new();
+    for name in &args.train_presets {
+        let cfg = train_preset(name).with_context(|| format!("unknown training preset {name:?} (expected one of {TRAIN_PRESETS:?})"))?;
+        configs.push((name.clone(), cfg));
+    }
+    let hands = HandModels::builtin()?;
+    let mut sets: Vec<(u32, Arc<Vec<Sample>>)> = Vec::new();
+    println!("{}", machine());
+    println!(
+        "trainer: {} timed steps per call after 1 warm-up step, {} calls per row, 64 in-memory studio samples, device {device:?}",
+        args.steps, args.runs
+    );
+    println!("| preset | backbone | crop px | M params | batch | median s / step | steps/s | samples/s | peak RSS MiB |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    let tmp = std::env::temp_dir().join(format!("hamer-bench-train-{}", std::process::id()));
+    for (name, base) in &configs {
+        let size = base.model.image_size as u32;
+        let set = match sets.iter().find(|(s, _)| *s == size) {
+            Some((_, set)) => set.clone(),
+            None => {
+                let mut cfg = SynthConfig::single(Domain::Studio, 0, 64, size);
+                cfg.spp = 1;
+                let set = Arc::new(samples(cfg)?);
+                sets.push((size, set.clone()));
+                set
+            }
+        };
+        let params: i64 = Hamer::new(&base.model, hands.right(), Device::Cpu)?
+            .var_store()
+            .trainable_variables()
+            .iter()
+            .map(|t| t.numel() as i64)
+            .sum();
+        let backbone = match base.model.backbone.resolve() {
+            vit::BackboneConfig::Vit(c) => format!("ViT d{} w{} h{}", c.depth, c.embed_dim, c.num_heads),
+            vit::BackboneConfig::Resnet(c) => format!("ResNet {:?} w{}", c.layers, c.width),
+        };
+        for &b in &batch_sizes {
+            let mut cfg = base.clone();
+            cfg.schedule.steps = 1 + args.steps;
+            cfg.schedule.batch_size = b as usize;
+            cfg.schedule.log_every = 1;
+            cfg.schedule.eval_every = 0;
+            cfg.schedule.checkpoint_every = cfg.schedule.steps;
+            let mut times = Vec::new();
+            for call in 0..args.runs {
+                let run = RunDir::new(tmp.join(format!("{name}-{b}-{call}")));
+                tch::manual_seed(call as i64);
+                let opts = RunOptions { device, resume: false, progress: false, stop_after: None };
+                let result = train(&cfg, &hands, set.clone(), &[], &run, &opts)
+                    .with_context(|| format!("training preset {name} at batch {b}"));
+                let log = result.and_then(|_| std::fs::read_to_string(run.metrics()).with_context(|| format!("reading {}", run.metrics().display())));
+                let _ = std::fs::remove_dir_all(&run.dir);
+                times.extend(step_times(&log?, b as usize)?);
+            }
+            let med = median(&mut times);
+            let peak = peak_rss_mib().map_or("n/a".to_string(), |m| format!("{m:.0}"));
+            println!(
+                "| {name} | {backbone} | {size} | {:.2} | {b} | {med:.4} | {:.2} | {:.1} | {peak} |",
+                params as f64 / 1e6,
+                1.0 / med,
+                b as f64 / med
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_times_come_from_cumulative_rates() {
+        // Batch 4; steps end at 2.0 s, 3.0 s and 3.5 s after the start.
+        let log = "{\"step\":1,\"samples_per_s\":2.0}\n{\"step\":2,\"samples_per_s\":2.6666666666666665}\n{\"step\":2,\"val_pck_0.1\":0.5}\n{\"step\":3,\"samples_per_s\":3.4285714285714284}\n";
+        let t = step_times(log, 4).unwrap();
+        assert_eq!(t.len(), 2);
+        assert!((t[0] - 1.0).abs() < 1e-9 && (t[1] - 0.5).abs() < 1e-9, "{t:?}");
+        assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), 2.5);
+    }
 }

@@ -6,9 +6,14 @@
 //! a new file, a `mod` line and a variant of [`Command`] with its arm in [`Cli::run`].
 
 mod bench;
+mod datasets;
+mod eval;
 mod forward;
 mod metrics;
+mod presets;
 mod reconstruct;
+mod synth;
+mod train;
 
 use std::io::Write;
 use std::path::Path;
@@ -31,6 +36,9 @@ enum Command {
     Forward(forward::ForwardArgs),
     Reconstruct(reconstruct::ReconstructArgs),
     Bench(bench::BenchArgs),
+    Synth(synth::SynthArgs),
+    Train(train::TrainArgs),
+    Eval(eval::EvalArgs),
 }
 
 impl Cli {
@@ -41,6 +49,9 @@ impl Cli {
             Command::Forward(args) => forward::run(args),
             Command::Reconstruct(args) => reconstruct::run(args),
             Command::Bench(args) => bench::run(args),
+            Command::Synth(args) => synth::run(args),
+            Command::Train(args) => train::run(args),
+            Command::Eval(args) => eval::run(args),
         }
     }
 }

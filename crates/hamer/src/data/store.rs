@@ -40,6 +40,10 @@ pub enum StoreError {
     Tensor { path: PathBuf, key: String, message: String },
     #[error("sample {index}: {message}")]
     Sample { index: usize, message: String },
+    #[error("{path}: {message}")]
+    NotADataset { path: PathBuf, message: String },
+    #[error("synthetic world: {0}")]
+    Synth(#[from] super::synth::SynthError),
 }
 
 type Result<T> = std::result::Result<T, StoreError>;
@@ -95,6 +99,76 @@ pub fn find_existing(dir: &Path, hash: &str) -> Result<Option<Index>> {
     let complete = index.shards.iter().all(|s| dir.join(&s.file).is_file())
         && index.shards.iter().map(|s| s.count).sum::<usize>() == index.count;
     Ok(complete.then_some(index))
+}
+
+/// Reads `dir/dataset.json` of a complete dataset, whatever configuration made it
+/// (for consumers such as `hamer train`); a missing folder, a missing or
+/// foreign index and missing shards are errors naming the path.
+pub fn open(dir: &Path) -> Result<Index> {
+    let not = |path: &Path, message: String| StoreError::NotADataset { path: path.to_path_buf(), message };
+    if !dir.is_dir() {
+        return Err(not(dir, "no such dataset folder".into()));
+    }
+    let path = dir.join("dataset.json");
+    if !path.is_file() {
+        return Err(not(dir, "no dataset.json in the folder (make a dataset with `hamer synth`)".into()));
+    }
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    let index: Index = serde_json::from_str(&text).map_err(|e| StoreError::Index { path: path.clone(), message: e.to_string() })?;
+    if index.format != FORMAT {
+        return Err(StoreError::Index { path, message: format!("format is `{}`, expected `{FORMAT}`", index.format) });
+    }
+    if let Some(missing) = index.shards.iter().find(|s| !dir.join(&s.file).is_file()) {
+        return Err(StoreError::Index { path, message: format!("shard {} is missing", missing.file) });
+    }
+    let total: usize = index.shards.iter().map(|s| s.count).sum();
+    if total != index.count {
+        return Err(StoreError::Index { path, message: format!("the shards hold {total} samples, the index says {}", index.count) });
+    }
+    Ok(index)
+}
+
+/// Samples per shard written by [`generate_or_reuse`].
+pub const SHARD_SIZE: usize = 512;
+
+/// What [`generate_or_reuse`] found or made.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Generated {
+    pub index: Index,
+    /// The folder already held a complete dataset of the same configuration.
+    pub reused: bool,
+    /// Wall time of the generation (0 when re-used).
+    pub seconds: f64,
+}
+
+/// Makes the synthetic dataset of `config` in `dir`, or re-uses the one there when
+/// its configuration hash matches. A folder holding a dataset of another
+/// configuration is replaced; a non-empty folder that is not a dataset is an error
+/// (nothing is deleted). Samples are generated [`SHARD_SIZE`] at a time (in parallel
+/// inside each shard) and written through [`write_dataset`], so an interrupted run
+/// leaves no complete-looking folder.
+pub fn generate_or_reuse(dir: &Path, config: &super::synth::SynthConfig, hands: super::synth::HandModels) -> Result<Generated> {
+    let hash = config_hash(config);
+    if let Some(index) = find_existing(dir, &hash)? {
+        return Ok(Generated { index, reused: true, seconds: 0.0 });
+    }
+    if dir.exists() && !dir.join("dataset.json").is_file() {
+        let empty = std::fs::read_dir(dir).map_err(io(dir))?.next().is_none();
+        if !empty {
+            return Err(StoreError::NotADataset { path: dir.to_path_buf(), message: "the folder exists, is not empty and holds no dataset.json; refusing to replace it".into() });
+        }
+    }
+    let t0 = std::time::Instant::now();
+    let world = super::synth::World::new(config.clone(), hands)?;
+    let domains: Vec<String> = super::synth::Domain::ALL.iter().map(|d| d.name().to_string()).collect();
+    let count = config.count;
+    let shards = (0..count.div_ceil(SHARD_SIZE)).map(|k| {
+        let range = k * SHARD_SIZE..((k + 1) * SHARD_SIZE).min(count);
+        world.generate(range).map_err(|e| StoreError::Sample { index: k * SHARD_SIZE, message: e.to_string() })
+    });
+    let value = serde_json::to_value(config).expect("synthetic configs serialise to JSON");
+    let index = write_dataset(dir, &value, &hash, &domains, config.store_vertices, shards)?;
+    Ok(Generated { index, reused: false, seconds: t0.elapsed().as_secs_f64() })
 }
 
 /// Writes samples as a dataset in `dir` (replacing what is there), shard by shard.

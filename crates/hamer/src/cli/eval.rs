@@ -1,0 +1,295 @@
+//! `hamer eval`: scores a checkpoint (and optionally the mean-pose baseline) on
+//! one or more datasets with [`hamer::evaluate::evaluate`] and writes one table
+//! row per (model, dataset), as the paper's tables do.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use clap::Args;
+use hamer::checkpoint;
+use hamer::data::synth::HandModels;
+use hamer::eval::report::MetricsReport;
+use hamer::evaluate::{evaluate, EvalOptions};
+use hamer::model::Config;
+use hamer::train::{mean_pose_model, RunDir, TrainConfig};
+use serde::Serialize;
+
+use super::datasets::{DataSpec, Purpose};
+use super::{load_config_arg, write_atomic};
+
+/// Evaluate a checkpoint on datasets: PCK, PA-MPJPE, PA-MPVPE, F-scores.
+///
+/// Each `--dataset` (a stored dataset folder, or `freihand:ROOT` (evaluation split),
+/// `hint:ANNOTATIONS[,IMAGES]`, `coco:ANNOTATION_FILE[,IMAGES]`) becomes one row:
+/// PCK@0.05/0.1/0.15 of the 2D keypoints on all / visible / occluded joints (box-size
+/// normalised, HInt's protocol), and where the data has 3D labels PA-MPJPE and
+/// PA-MPVPE (mm), F@5 mm and F@15 mm (after Procrustes alignment, FreiHAND's
+/// protocol) and the root-relative MPJPE (mm). Undefined metrics are null (JSON) or
+/// empty (CSV). `--baseline-mean-pose` adds a row per dataset for the model that
+/// always outputs the mean parameters of `--train-data` (the paper's mean-pose
+/// baseline).
+///
+/// `--config` is optional: a run's config.toml (its model and box padding; also what
+/// the baseline is built from), a model config JSON or a model preset name. Without
+/// it the config stored in the checkpoint is used, and the baseline reads
+/// config.toml beside the checkpoint. Writes OUT.json (every metric, per row) and
+/// OUT.csv (the table), atomically, after every dataset has been scored.
+#[derive(Debug, Args)]
+#[command(
+    after_help = "Examples:\n  hamer eval --checkpoint runs/tiny/model.safetensors --dataset data/studio_test \\\n      --dataset data/ego_test --out results/tiny\n  hamer eval --checkpoint runs/vit/model.safetensors --dataset freihand:FreiHAND_pub_v2_eval \\\n      --baseline-mean-pose --train-data data/train --out results/vit"
+)]
+pub struct EvalArgs {
+    /// Checkpoint (safetensors), e.g. RUNDIR/model.safetensors.
+    #[arg(long, value_name = "FILE")]
+    checkpoint: PathBuf,
+    /// A run's config.toml, a model config (JSON) or a model preset.
+    #[arg(long, value_name = "FILE|PRESET")]
+    config: Option<String>,
+    /// Dataset to score (repeat for several): a dataset folder or READER:PATH.
+    #[arg(long = "dataset", value_name = "DATASET", required = true)]
+    datasets: Vec<String>,
+    /// Output path without extension: writes OUT.json and OUT.csv.
+    #[arg(long, value_name = "OUT")]
+    out: PathBuf,
+    /// Also score the mean-pose baseline (needs --train-data).
+    #[arg(long, requires = "train_data")]
+    baseline_mean_pose: bool,
+    /// The training data the baseline's mean parameters come from.
+    #[arg(long, value_name = "DATASET")]
+    train_data: Option<String>,
+    /// Crops per forward pass.
+    #[arg(long, default_value_t = 16)]
+    batch_size: usize,
+    /// Box padding at crop time (default: the run config's, else HaMeR's 2.0).
+    #[arg(long)]
+    rescale_factor: Option<f32>,
+    /// Device: cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// Skip entries of real datasets whose image file is missing instead of failing.
+    #[arg(long)]
+    skip_missing: bool,
+}
+
+/// One row of the table.
+#[derive(Debug, Serialize)]
+struct Row {
+    model: String,
+    dataset: String,
+    samples: usize,
+    pck_all: [Option<f64>; 3],
+    pck_visible: [Option<f64>; 3],
+    pck_occluded: [Option<f64>; 3],
+    pa_mpjpe_mm: Option<f64>,
+    pa_mpvpe_mm: Option<f64>,
+    f5: Option<f64>,
+    f15: Option<f64>,
+    mpjpe_rootrel_mm: Option<f64>,
+    report: MetricsReport,
+}
+
+impl Row {
+    fn new(model: &str, dataset: &str, samples: usize, report: MetricsReport) -> Self {
+        let p = |t: &hamer::eval::report::PckAtThresholds| [t.thr_0_05, t.thr_0_1, t.thr_0_15];
+        Row {
+            model: model.to_string(),
+            dataset: dataset.to_string(),
+            samples,
+            pck_all: p(&report.pck.all),
+            pck_visible: p(&report.pck.visible),
+            pck_occluded: p(&report.pck.occluded),
+            pa_mpjpe_mm: report.freihand.pa_mpjpe_mm,
+            pa_mpvpe_mm: report.freihand.pa_mpvpe_mm,
+            f5: report.freihand.f5_aligned,
+            f15: report.freihand.f15_aligned,
+            mpjpe_rootrel_mm: report.hamer.mpjpe_rootrel_mm,
+            report,
+        }
+    }
+}
+
+/// The whole output file.
+#[derive(Debug, Serialize)]
+struct Results {
+    checkpoint: String,
+    model_config: Config,
+    rescale_factor: f32,
+    /// Column order of `pck_*`.
+    pck_thresholds: [f64; 3],
+    rows: Vec<Row>,
+}
+
+const CSV_HEADER: &str = "model,dataset,samples,pck_all_0.05,pck_all_0.1,pck_all_0.15,pck_visible_0.05,pck_visible_0.1,pck_visible_0.15,pck_occluded_0.05,pck_occluded_0.1,pck_occluded_0.15,pa_mpjpe_mm,pa_mpvpe_mm,f5,f15,mpjpe_rootrel_mm";
+
+/// A CSV field, quoted when it needs to be.
+fn csv_text(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn csv(rows: &[Row]) -> String {
+    let num = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x}"));
+    let mut out = String::from(CSV_HEADER);
+    out.push('\n');
+    for r in rows {
+        let mut cells = vec![csv_text(&r.model), csv_text(&r.dataset), r.samples.to_string()];
+        for group in [&r.pck_all, &r.pck_visible, &r.pck_occluded] {
+            cells.extend(group.iter().map(|v| num(*v)));
+        }
+        cells.extend([r.pa_mpjpe_mm, r.pa_mpvpe_mm, r.f5, r.f15, r.mpjpe_rootrel_mm].map(num));
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+/// `OUT` → (`OUT.json`, `OUT.csv`); an extension `.json` / `.csv` on OUT is dropped.
+fn output_paths(out: &Path) -> (PathBuf, PathBuf) {
+    let stem = match out.extension().and_then(|e| e.to_str()) {
+        Some("json" | "csv") => out.with_extension(""),
+        _ => out.to_path_buf(),
+    };
+    let with = |ext: &str| {
+        let mut s = stem.clone().into_os_string();
+        s.push(ext);
+        PathBuf::from(s)
+    };
+    (with(".json"), with(".csv"))
+}
+
+/// What `--config` gave.
+struct ConfigArg {
+    model: Option<Config>,
+    train: Option<TrainConfig>,
+}
+
+fn read_config_arg(arg: Option<&str>) -> anyhow::Result<ConfigArg> {
+    let Some(arg) = arg else { return Ok(ConfigArg { model: None, train: None }) };
+    if arg.ends_with(".toml") {
+        let text = std::fs::read_to_string(arg).with_context(|| format!("reading train config {arg}"))?;
+        let cfg = TrainConfig::from_toml_str(&text, arg)?;
+        return Ok(ConfigArg { model: Some(cfg.model.clone()), train: Some(cfg) });
+    }
+    Ok(ConfigArg { model: Some(load_config_arg(Path::new(arg))?), train: None })
+}
+
+/// Scores one model on every dataset.
+fn score(model: &hamer::model::Hamer, label: &str, data: &[(String, Vec<hamer::data::sample::Sample>)], opts: &EvalOptions) -> anyhow::Result<Vec<Row>> {
+    let mut rows = Vec::with_capacity(data.len());
+    for (name, samples) in data {
+        let t0 = std::time::Instant::now();
+        let r = evaluate(model, samples, opts).with_context(|| format!("evaluating {label} on {name}"))?;
+        let row = Row::new(label, name, samples.len(), r.report);
+        let pct = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.1}", 100.0 * x));
+        eprintln!(
+            "{label} on {name} ({} samples, {:.1} s): PCK all {} / {} / {}",
+            samples.len(),
+            t0.elapsed().as_secs_f64(),
+            pct(row.pck_all[0]),
+            pct(row.pck_all[1]),
+            pct(row.pck_all[2])
+        );
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// Runs `hamer eval`.
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    if args.batch_size == 0 {
+        bail!("--batch-size must be at least 1");
+    }
+    let device = vit::device::parse_device(&args.device)?;
+    let given = read_config_arg(args.config.as_deref())?;
+    let hands = HandModels::builtin()?;
+    let hands_mean = hands.right().hands_mean.clone();
+
+    // Read and check every input before anything is computed or written.
+    let mut data = Vec::with_capacity(args.datasets.len());
+    for arg in &args.datasets {
+        let spec = DataSpec::parse(arg)?;
+        let samples = spec
+            .load(Purpose::Eval, args.skip_missing, &hands_mean)
+            .with_context(|| format!("loading evaluation dataset {arg}"))?;
+        data.push((spec.name(), samples));
+    }
+    let baseline = if args.baseline_mean_pose {
+        let train_arg = args.train_data.as_deref().context("--baseline-mean-pose needs --train-data")?;
+        let train_cfg = match &given.train {
+            Some(cfg) => cfg.clone(),
+            None => {
+                let beside = args.checkpoint.parent().map(|d| RunDir::new(d).config());
+                let path = beside.filter(|p| p.is_file()).with_context(|| {
+                    format!(
+                        "the mean-pose baseline needs the run's train config: no config.toml beside {}; pass --config RUNDIR/config.toml",
+                        args.checkpoint.display()
+                    )
+                })?;
+                let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+                TrainConfig::from_toml_str(&text, &path.display().to_string())?
+            }
+        };
+        let train_set = DataSpec::parse(train_arg)?
+            .load(Purpose::Train, args.skip_missing, &hands_mean)
+            .with_context(|| format!("loading the baseline's training data {train_arg}"))?;
+        Some(mean_pose_model(&train_cfg, &hands, &train_set, device).context("building the mean-pose baseline")?)
+    } else {
+        None
+    };
+    let model = checkpoint::load(&args.checkpoint, given.model.as_ref(), hands.right(), device)
+        .with_context(|| format!("loading {}", args.checkpoint.display()))?;
+    let rescale_factor = args.rescale_factor.or(given.train.as_ref().map(|t| t.rescale_factor)).unwrap_or(2.0);
+    if !(rescale_factor.is_finite() && rescale_factor > 0.0) {
+        bail!("--rescale-factor must be positive, got {rescale_factor}");
+    }
+    let opts = EvalOptions { batch_size: args.batch_size, rescale_factor };
+
+    let label = args.checkpoint.display().to_string();
+    let mut rows = score(&model, &label, &data, &opts)?;
+    if let Some(b) = &baseline {
+        rows.extend(score(b, "mean_pose", &data, &opts)?);
+    }
+    let results = Results {
+        checkpoint: label,
+        model_config: model.config().resolved(),
+        rescale_factor,
+        pck_thresholds: [0.05, 0.1, 0.15],
+        rows,
+    };
+    let (json_path, csv_path) = output_paths(&args.out);
+    if let Some(dir) = json_path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut json = serde_json::to_string_pretty(&results)?;
+    json.push('\n');
+    let table = csv(&results.rows);
+    write_atomic(&json_path, json.as_bytes())?;
+    write_atomic(&csv_path, table.as_bytes())?;
+    print!("{table}");
+    println!("wrote {} and {}", json_path.display(), csv_path.display());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_paths_add_both_extensions() {
+        let check = |out: &str, json: &str, csv: &str| {
+            assert_eq!(output_paths(Path::new(out)), (PathBuf::from(json), PathBuf::from(csv)), "{out}");
+        };
+        check("results", "results.json", "results.csv");
+        check("r/tiny.json", "r/tiny.json", "r/tiny.csv");
+        check("r/v1.2", "r/v1.2.json", "r/v1.2.csv");
+    }
+
+    #[test]
+    fn csv_quotes_names_with_commas() {
+        assert_eq!(csv_text("hint:a,b"), "\"hint:a,b\"");
+        assert_eq!(csv_text("studio"), "studio");
+    }
+}

@@ -1,0 +1,109 @@
+//! Named training configurations: what `hamer train --print-config NAME` prints,
+//! what `hamer train --config NAME` trains, and the models `hamer bench --mode train` times.
+//!
+//! The model presets of [`hamer::model::Config`] are 256 px models; the CPU presets
+//! here also fix the crop size and focal length they train at (the focal length
+//! scales with the crop: 5000 px at 256, 2500 at 128, 1250 at 64).
+
+use hamer::data::augment::AugmentConfig;
+use hamer::model::{BackboneSpec, Config, HeadPreset, HeadSpec};
+use hamer::train::{Schedule, TrainConfig};
+use heads::losses::LossWeights;
+
+/// Names accepted by [`train_preset`], smallest first.
+pub const TRAIN_PRESETS: [&str; 7] = ["tiny", "cpu_vit", "cpu_resnet", "small", "small_resnet", "hamer", "hamer_resnet50"];
+
+/// What `--print-config` prints without a name: the ViT model the CPU ablation trains.
+pub const DEFAULT_PRINTED: &str = "cpu_vit";
+
+/// The ablation's CPU models see a 128 px crop through the central 128x96 window.
+const CPU_WINDOW: [i64; 2] = [128, 96];
+
+/// Two-block width-64 ViT + one-layer head at 64 px (tests, smoke runs).
+pub fn tiny_model() -> Config {
+    let mut vit = vit::vit::Config::tiny();
+    vit.img_size = [64, 48];
+    Config { backbone: BackboneSpec::Vit(vit), head: HeadSpec::Preset(HeadPreset::Tiny), focal_length: 1250.0, image_size: 64 }
+}
+
+/// The CPU ablation's large-model cell: ViT width 192, 6 blocks, 3 heads, 128x96, small head.
+pub fn cpu_vit_model() -> Config {
+    let mut vit = vit::vit::Config::vit_ti();
+    vit.depth = 6;
+    vit.img_size = CPU_WINDOW;
+    Config { backbone: BackboneSpec::Vit(vit), head: HeadSpec::Preset(HeadPreset::Small), focal_length: 2500.0, image_size: 128 }
+}
+
+/// The CPU ablation's base-design cell: ResNet-50 layout at width 16, 128x96, small head.
+pub fn cpu_resnet_model() -> Config {
+    let mut resnet = vit::resnet::Config::resnet50_w16();
+    resnet.img_size = CPU_WINDOW;
+    Config { backbone: BackboneSpec::Resnet(resnet), head: HeadSpec::Preset(HeadPreset::Small), focal_length: 2500.0, image_size: 128 }
+}
+
+/// The model of a training preset.
+pub fn model_of(name: &str) -> Option<Config> {
+    match name {
+        "tiny" => Some(tiny_model()),
+        "cpu_vit" => Some(cpu_vit_model()),
+        "cpu_resnet" => Some(cpu_resnet_model()),
+        "small" | "small_resnet" | "hamer" | "hamer_resnet50" => Config::preset(name),
+        _ => None,
+    }
+}
+
+/// A schedule from the fields every schedule has; the trainer's optional fields
+/// (warm-up, decay, ...) keep their serde defaults, i.e. HaMeR's constant rate.
+fn schedule(fields: serde_json::Value) -> Schedule {
+    serde_json::from_value(fields).expect("the preset schedules name every required field")
+}
+
+/// The training configuration called `name` (see [`TRAIN_PRESETS`]).
+///
+/// - `tiny`: 100 steps of batch 8 at lr 1e-3 (seconds on two cores);
+/// - `cpu_vit`, `cpu_resnet`, `small`, `small_resnet`: the CPU ablation's schedule
+///   (600 steps of batch 16, lr 3e-4, weight decay 1e-4, gradient clip 1);
+/// - `hamer`, `hamer_resnet50`: the paper's optimiser (AdamW, lr 1e-5, weight decay
+///   1e-4) on the full-size models; steps and batch size are a starting point for
+///   one GPU, not the paper's multi-GPU run.
+///
+/// All use the paper's loss weights and augmentation, box padding 2.0, all of the
+/// data, and the adversarial term.
+pub fn train_preset(name: &str) -> Option<TrainConfig> {
+    let model = model_of(name)?;
+    let (steps, batch_size, lr, checkpoint_every, eval_every, log_every) = match name {
+        "tiny" => (100, 8, 1e-3, 50, 0, 10),
+        "hamer" | "hamer_resnet50" => (100_000, 32, 1e-5, 1000, 5000, 100),
+        _ => (600, 16, 3e-4, 100, 150, 10),
+    };
+    let schedule = schedule(serde_json::json!({
+        "steps": steps, "batch_size": batch_size, "lr": lr, "weight_decay": 1e-4, "grad_clip": 1.0,
+        "checkpoint_every": checkpoint_every, "eval_every": eval_every, "log_every": log_every,
+    }));
+    Some(TrainConfig {
+        seed: 0,
+        model,
+        schedule,
+        loss: LossWeights::hamer(),
+        augment: AugmentConfig::hamer(),
+        rescale_factor: 2.0,
+        data_fraction: 1.0,
+        adversarial: true,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_is_valid_and_round_trips_through_toml() {
+        for name in TRAIN_PRESETS {
+            let cfg = train_preset(name).unwrap();
+            cfg.validate(name).unwrap();
+            let back = TrainConfig::from_toml_str(&cfg.to_toml(), name).unwrap();
+            assert_eq!(back, cfg, "{name}");
+        }
+        assert!(train_preset("huge").is_none());
+    }
+}

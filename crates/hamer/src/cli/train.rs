@@ -1,0 +1,197 @@
+//! `hamer train`: trains (or resumes) a run with [`hamer::train::train`] on a
+//! stored or real dataset, and `hamer train --print-config` prints an editable
+//! configuration.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, Context};
+use clap::Args;
+use hamer::data::synth::HandModels;
+use hamer::train::{train, RunDir, RunOptions, TrainConfig};
+
+use super::datasets::{DataSpec, Purpose};
+use super::presets::{train_preset, DEFAULT_PRINTED, TRAIN_PRESETS};
+
+/// Train a HaMeR model (or resume a run).
+///
+/// `--config` is a TOML file in the format `--print-config` prints (every field
+/// required, unknown fields rejected) or the name of a built-in configuration (tiny,
+/// cpu_vit, cpu_resnet, small, small_resnet, hamer, hamer_resnet50). `--steps`,
+/// `--data-fraction` and `--seed` replace the config's fields; the config actually
+/// used is written to RUNDIR/config.toml. With `--resume` and no `--config`, that file
+/// is used. `--data` and `--val` name a stored dataset folder (`hamer synth`) or a
+/// reader: `freihand:ROOT` (training split; `freihand-evaluation:ROOT` for the other),
+/// `hint:ANNOTATIONS[,IMAGES]`, `coco:ANNOTATION_FILE[,IMAGES]`. Everything is read
+/// and checked before RUNDIR is touched.
+///
+/// RUNDIR gets config.toml, last.safetensors (resume state, every
+/// `schedule.checkpoint_every` steps), metrics.jsonl (loss terms, samples/s,
+/// validation PCK), summary.json and, once the schedule is complete,
+/// model.safetensors (the weights, for `hamer eval`).
+#[derive(Debug, Args)]
+#[command(
+    after_help = "Examples:\n  hamer train --print-config tiny > run.toml\n  hamer train --config run.toml --data data/train --val data/val --out runs/tiny\n  hamer train --config cpu_vit --data data/train --out runs/vit --steps 300 --data-fraction 0.25\n  hamer train --out runs/vit --data data/train --resume"
+)]
+pub struct TrainArgs {
+    /// Print a complete training config (TOML) and exit: tiny, cpu_vit (default),
+    /// cpu_resnet, small, small_resnet, hamer, hamer_resnet50.
+    #[arg(long, value_name = "PRESET", num_args = 0..=1, default_missing_value = DEFAULT_PRINTED, exclusive = true)]
+    print_config: Option<String>,
+    /// Training config: a TOML file or a preset name.
+    #[arg(long, value_name = "FILE|PRESET")]
+    config: Option<String>,
+    /// Training data: a dataset folder or READER:PATH.
+    #[arg(long, value_name = "DATASET", required_unless_present = "print_config")]
+    data: Option<String>,
+    /// Validation data (PCK@0.1 curve in metrics.jsonl): a dataset folder or READER:PATH.
+    #[arg(long, value_name = "DATASET")]
+    val: Option<String>,
+    /// Run folder.
+    #[arg(long, value_name = "RUNDIR", required_unless_present = "print_config")]
+    out: Option<PathBuf>,
+    /// Continue from RUNDIR/last.safetensors (the config must be the run's).
+    #[arg(long)]
+    resume: bool,
+    /// Device: cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// Replace the config's data_fraction (fraction of the training set used, in (0, 1]).
+    #[arg(long, value_name = "F")]
+    data_fraction: Option<f64>,
+    /// Replace the config's schedule.steps.
+    #[arg(long, value_name = "N")]
+    steps: Option<usize>,
+    /// Replace the config's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Stop after this step (a resume checkpoint is written there); continue later with --resume.
+    #[arg(long, value_name = "STEP")]
+    stop_after: Option<usize>,
+    /// Skip entries of real datasets whose image file is missing instead of failing.
+    #[arg(long)]
+    skip_missing: bool,
+    /// libtorch intra-op threads (default: libtorch's choice; 1 is often faster on a
+    /// small machine shared with other work, see the README's benchmarks).
+    #[arg(long)]
+    threads: Option<i32>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// The config text of preset `name`, with a header saying how to use it.
+pub fn printed_config(name: &str) -> anyhow::Result<String> {
+    let cfg = train_preset(name)
+        .with_context(|| format!("unknown config preset {name:?} (expected one of {TRAIN_PRESETS:?})"))?;
+    Ok(format!(
+        "# hamer train config (preset `{name}`); edit it and pass it with --config FILE.\n\
+         # Every field is required; unknown fields are rejected.\n{}",
+        cfg.to_toml()
+    ))
+}
+
+/// Reads `--config` (a file, else a preset name) or, for `--resume` without it,
+/// the run's own config.toml. Returns the config and a name for errors.
+fn read_config(arg: Option<&str>, out: &Path, resume: bool) -> anyhow::Result<(TrainConfig, String)> {
+    let from_file = |path: &Path| -> anyhow::Result<(TrainConfig, String)> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading train config {}", path.display()))?;
+        let name = path.display().to_string();
+        Ok((TrainConfig::from_toml_str(&text, &name)?, name))
+    };
+    match arg {
+        Some(a) if Path::new(a).exists() => from_file(Path::new(a)),
+        Some(a) => match train_preset(a) {
+            Some(cfg) => Ok((cfg, format!("preset {a}"))),
+            None => bail!("train config {a:?}: no such file, and not a preset (expected one of {TRAIN_PRESETS:?})"),
+        },
+        None if resume && RunDir::new(out).config().is_file() => from_file(&RunDir::new(out).config()),
+        None => bail!("--config is required (a TOML file or a preset; print one with --print-config)"),
+    }
+}
+
+/// Runs `hamer train`.
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    if let Some(name) = &args.print_config {
+        print!("{}", printed_config(name)?);
+        return Ok(());
+    }
+    let (Some(data), Some(out)) = (args.data.as_deref(), args.out.as_deref()) else {
+        bail!("--data and --out are required");
+    };
+    let (mut cfg, mut source) = read_config(args.config.as_deref(), out, args.resume)?;
+    let mut overrides = Vec::new();
+    if let Some(steps) = args.steps {
+        cfg.schedule.steps = steps;
+        overrides.push(format!("--steps {steps}"));
+    }
+    if let Some(f) = args.data_fraction {
+        cfg.data_fraction = f;
+        overrides.push(format!("--data-fraction {f}"));
+    }
+    if let Some(seed) = args.seed {
+        cfg.seed = seed;
+        overrides.push(format!("--seed {seed}"));
+    }
+    if !overrides.is_empty() {
+        source = format!("{source} with {}", overrides.join(" "));
+    }
+    cfg.validate(&source)?;
+    if args.stop_after == Some(0) {
+        bail!("--stop-after must be at least 1");
+    }
+    let device = vit::device::parse_device(&args.device)?;
+    match args.threads {
+        Some(n) if n < 1 => bail!("--threads must be at least 1, got {n}"),
+        Some(n) => tch::set_num_threads(n),
+        None => {}
+    }
+
+    // Read everything before the run folder is touched.
+    let hands = HandModels::builtin()?;
+    let hands_mean = hands.right().hands_mean.clone();
+    let train_spec = DataSpec::parse(data)?;
+    let train_set = train_spec
+        .load(Purpose::Train, args.skip_missing, &hands_mean)
+        .with_context(|| format!("loading the training data {data}"))?;
+    let val = match args.val.as_deref() {
+        Some(v) => DataSpec::parse(v)?
+            .load(Purpose::Eval, args.skip_missing, &hands_mean)
+            .with_context(|| format!("loading the validation data {v}"))?,
+        None => Vec::new(),
+    };
+    let run = RunDir::new(out);
+    if args.resume && !run.last().is_file() {
+        eprintln!("no resume state {}; starting at step 0", run.last().display());
+    }
+    tch::manual_seed(cfg.seed as i64);
+    let opts = RunOptions { device, resume: args.resume, progress: !args.quiet, stop_after: args.stop_after };
+    let n_train = train_set.len();
+    let summary = train(&cfg, &hands, Arc::new(train_set), &val, &run, &opts)
+        .with_context(|| format!("training {} on {data}", out.display()))?;
+
+    let resumed = summary.resumed_from.map_or(String::new(), |s| format!(", resumed from step {s}"));
+    println!(
+        "run {}: step {} of {} ({} this call{resumed}), {} of {n_train} training samples used",
+        out.display(),
+        summary.steps,
+        cfg.schedule.steps,
+        summary.steps_run,
+        summary.train_samples
+    );
+    let loss = |l: Option<f64>| l.map_or("n/a".to_string(), |v| format!("{v:.5}"));
+    println!("loss: first {}, last {}", loss(summary.first_loss), loss(summary.last_loss));
+    println!("{:.2} samples/s over {:.1} s", summary.samples_per_s, summary.wall_clock_s);
+    if let Some((step, pck)) = summary.val_curve.last() {
+        println!("validation PCK@0.1 at step {step}: {pck:.4}");
+    }
+    if run.model().is_file() && summary.steps == cfg.schedule.steps {
+        println!("weights: {}", run.model().display());
+    } else {
+        println!(
+            "stopped before the end of the schedule; resume state: {} (continue with --resume)",
+            run.last().display()
+        );
+    }
+    Ok(())
+}
