@@ -74,7 +74,11 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 3)]
     runs: usize,
     /// Training presets of --mode train (see `hamer train --print-config`).
-    #[arg(long, value_delimiter = ',', default_value = "tiny,cpu_resnet,cpu_vit,small_resnet,small")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "tiny,cpu_resnet,cpu_vit,small_resnet,small"
+    )]
     train_presets: Vec<String>,
     /// Samples per generated batch (--mode synth).
     #[arg(long, default_value_t = 32)]
@@ -126,11 +130,18 @@ fn machine() -> String {
     let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
         .unwrap_or_else(|| "unknown CPU".into());
     let load = std::fs::read_to_string("/proc/loadavg")
         .ok()
-        .map_or("n/a".into(), |t| t.split_whitespace().take(3).collect::<Vec<_>>().join(" "));
+        .map_or("n/a".into(), |t| {
+            t.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+        });
     format!(
         "machine: {cores} logical cores ({cpu}), {} rayon threads, {} libtorch threads, load average {load}",
         rayon::current_num_threads(),
@@ -235,7 +246,8 @@ fn synth(args: &BenchArgs) -> anyhow::Result<()> {
     for domain in Domain::ALL {
         let mut cfg = SynthConfig::single(domain, 0, args.count * (args.runs + 1), args.image_size);
         cfg.spp = args.spp;
-        cfg.validate().context("checking the synthetic configuration")?;
+        cfg.validate()
+            .context("checking the synthetic configuration")?;
         let world = World::new(cfg, HandModels::builtin()?)?;
         let mut rates = Vec::with_capacity(args.runs);
         for run in 0..=args.runs {
@@ -247,7 +259,13 @@ fn synth(args: &BenchArgs) -> anyhow::Result<()> {
             }
         }
         let med = median(&mut rates);
-        println!("| {} | {med:.1} | {:.1} | {:.1} | {:.2} |", domain.name(), rates[0], rates[rates.len() - 1], 1000.0 / med);
+        println!(
+            "| {} | {med:.1} | {:.1} | {:.1} | {:.2} |",
+            domain.name(),
+            rates[0],
+            rates[rates.len() - 1],
+            1000.0 / med
+        );
     }
     Ok(())
 }
@@ -280,7 +298,13 @@ fn loader(args: &BenchArgs) -> anyhow::Result<()> {
     println!("| batch | median samples/s | min samples/s | max samples/s | median ms / batch |");
     println!("|---:|---:|---:|---:|---:|");
     for &b in &batch_sizes {
-        let lc = LoaderConfig { seed: 0, batch_size: b as usize, crop_size: args.crop_size, rescale_factor: 2.0, augment: AugmentConfig::hamer() };
+        let lc = LoaderConfig {
+            seed: 0,
+            batch_size: b as usize,
+            crop_size: args.crop_size,
+            rescale_factor: 2.0,
+            augment: AugmentConfig::hamer(),
+        };
         // Warm-up: first touches of the sample images and the rayon pool.
         let _ = make_batch(&set, &indices, &lc, 0);
         let mut rates = Vec::with_capacity(args.runs);
@@ -293,7 +317,12 @@ fn loader(args: &BenchArgs) -> anyhow::Result<()> {
             rates.push(made as f64 / start.elapsed().as_secs_f64().max(1e-9));
         }
         let med = median(&mut rates);
-        println!("| {b} | {med:.1} | {:.1} | {:.1} | {:.1} |", rates[0], rates[rates.len() - 1], 1000.0 * b as f64 / med);
+        println!(
+            "| {b} | {med:.1} | {:.1} | {:.1} | {:.1} |",
+            rates[0],
+            rates[rates.len() - 1],
+            1000.0 * b as f64 / med
+        );
     }
     Ok(())
 }
@@ -303,14 +332,18 @@ fn loader(args: &BenchArgs) -> anyhow::Result<()> {
 fn step_times(metrics: &str, batch: usize) -> anyhow::Result<Vec<f64>> {
     let mut ends = Vec::new();
     for line in metrics.lines() {
-        let v: serde_json::Value = serde_json::from_str(line).context("parsing the trainer's metrics.jsonl")?;
+        let v: serde_json::Value =
+            serde_json::from_str(line).context("parsing the trainer's metrics.jsonl")?;
         if let (Some(step), Some(rate)) = (v["step"].as_u64(), v["samples_per_s"].as_f64()) {
             ends.push((step, step as f64 * batch as f64 / rate.max(1e-12)));
         }
     }
     ends.sort_by_key(|e| e.0);
     // Steps 2.. only: the first includes the warm-up (allocation, first kernels).
-    Ok(ends.windows(2).map(|w| (w[1].1 - w[0].1) / (w[1].0 - w[0].0) as f64).collect())
+    Ok(ends
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1) / (w[1].0 - w[0].0) as f64)
+        .collect())
 }
 
 /// `--mode train`.
@@ -322,7 +355,9 @@ fn train_steps(args: &BenchArgs) -> anyhow::Result<()> {
     let device = vit::device::parse_device(&args.device)?;
     let mut configs = Vec::new();
     for name in &args.train_presets {
-        let cfg = train_preset(name).with_context(|| format!("unknown training preset {name:?} (expected one of {TRAIN_PRESETS:?})"))?;
+        let cfg = train_preset(name).with_context(|| {
+            format!("unknown training preset {name:?} (expected one of {TRAIN_PRESETS:?})")
+        })?;
         configs.push((name.clone(), cfg));
     }
     let hands = HandModels::builtin()?;
@@ -354,7 +389,9 @@ fn train_steps(args: &BenchArgs) -> anyhow::Result<()> {
             .map(|t| t.numel() as i64)
             .sum();
         let backbone = match base.model.backbone.resolve() {
-            vit::BackboneConfig::Vit(c) => format!("ViT d{} w{} h{}", c.depth, c.embed_dim, c.num_heads),
+            vit::BackboneConfig::Vit(c) => {
+                format!("ViT d{} w{} h{}", c.depth, c.embed_dim, c.num_heads)
+            }
             vit::BackboneConfig::Resnet(c) => format!("ResNet {:?} w{}", c.layers, c.width),
         };
         for &b in &batch_sizes {
@@ -368,10 +405,18 @@ fn train_steps(args: &BenchArgs) -> anyhow::Result<()> {
             for call in 0..args.runs {
                 let run = RunDir::new(tmp.join(format!("{name}-{b}-{call}")));
                 tch::manual_seed(call as i64);
-                let opts = RunOptions { device, resume: false, progress: false, stop_after: None };
+                let opts = RunOptions {
+                    device,
+                    resume: false,
+                    progress: false,
+                    stop_after: None,
+                };
                 let result = train(&cfg, &hands, set.clone(), &[], &run, &opts)
                     .with_context(|| format!("training preset {name} at batch {b}"));
-                let log = result.and_then(|_| std::fs::read_to_string(run.metrics()).with_context(|| format!("reading {}", run.metrics().display())));
+                let log = result.and_then(|_| {
+                    std::fs::read_to_string(run.metrics())
+                        .with_context(|| format!("reading {}", run.metrics().display()))
+                });
                 let _ = std::fs::remove_dir_all(&run.dir);
                 times.extend(step_times(&log?, b as usize)?);
             }
@@ -399,7 +444,10 @@ mod tests {
         let log = "{\"step\":1,\"samples_per_s\":2.0}\n{\"step\":2,\"samples_per_s\":2.6666666666666665}\n{\"step\":2,\"val_pck_0.1\":0.5}\n{\"step\":3,\"samples_per_s\":3.4285714285714284}\n";
         let t = step_times(log, 4).unwrap();
         assert_eq!(t.len(), 2);
-        assert!((t[0] - 1.0).abs() < 1e-9 && (t[1] - 0.5).abs() < 1e-9, "{t:?}");
+        assert!(
+            (t[0] - 1.0).abs() < 1e-9 && (t[1] - 0.5).abs() < 1e-9,
+            "{t:?}"
+        );
         assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), 2.5);
     }
 }

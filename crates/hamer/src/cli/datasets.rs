@@ -28,9 +28,18 @@ pub enum Purpose {
 #[derive(Clone, Debug, PartialEq)]
 pub enum DataSpec {
     Stored(PathBuf),
-    Freihand { root: PathBuf, split: Option<freihand::Split> },
-    Hint { annotations: PathBuf, images: PathBuf },
-    Coco { annotation_file: PathBuf, images: PathBuf },
+    Freihand {
+        root: PathBuf,
+        split: Option<freihand::Split>,
+    },
+    Hint {
+        annotations: PathBuf,
+        images: PathBuf,
+    },
+    Coco {
+        annotation_file: PathBuf,
+        images: PathBuf,
+    },
 }
 
 /// `A[,B]` → (A, B or `default(A)`).
@@ -77,20 +86,35 @@ impl DataSpec {
 
     /// Reads every sample. `skip_missing` is passed to the readers (missing images
     /// are skipped and counted instead of failing); stored datasets ignore it.
-    pub fn load(&self, purpose: Purpose, skip_missing: bool, hands_mean: &[f64]) -> anyhow::Result<Vec<Sample>> {
+    pub fn load(
+        &self,
+        purpose: Purpose,
+        skip_missing: bool,
+        hands_mean: &[f64],
+    ) -> anyhow::Result<Vec<Sample>> {
         let read = |dataset: Dataset, what: &str| -> anyhow::Result<Vec<Sample>> {
             if !dataset.skipped.is_empty() {
-                eprintln!("{what}: skipped {} entries whose image is missing", dataset.skipped.len());
+                eprintln!(
+                    "{what}: skipped {} entries whose image is missing",
+                    dataset.skipped.len()
+                );
             }
             if !dataset.dropped.is_empty() {
-                eprintln!("{what}: dropped {} hands without a usable box", dataset.dropped.len());
+                eprintln!(
+                    "{what}: dropped {} hands without a usable box",
+                    dataset.dropped.len()
+                );
             }
-            dataset.load_all().with_context(|| format!("reading the images of {what}"))
+            dataset
+                .load_all()
+                .with_context(|| format!("reading the images of {what}"))
         };
         let samples = match self {
             DataSpec::Stored(dir) => {
-                let index = store::open(dir).with_context(|| format!("opening dataset {}", dir.display()))?;
-                store::read_all(dir, &index).with_context(|| format!("reading dataset {}", dir.display()))?
+                let index = store::open(dir)
+                    .with_context(|| format!("opening dataset {}", dir.display()))?;
+                store::read_all(dir, &index)
+                    .with_context(|| format!("reading dataset {}", dir.display()))?
             }
             DataSpec::Freihand { root, split } => {
                 let split = split.unwrap_or(match purpose {
@@ -101,21 +125,37 @@ impl DataSpec {
                 opts.skip_missing = skip_missing;
                 // FreiHAND stores finger rotations relative to the mean hand; adding the
                 // training hand model's mean makes them absolute, as the trainer expects.
-                opts.hands_mean = (hands_mean.len() == 45).then(|| std::array::from_fn(|k| hands_mean[k] as f32));
+                opts.hands_mean =
+                    (hands_mean.len() == 45).then(|| std::array::from_fn(|k| hands_mean[k] as f32));
                 let what = format!("FreiHAND {} split in {}", split.prefix(), root.display());
-                read(freihand::read(&opts).with_context(|| format!("reading {what}"))?, &what)?
+                read(
+                    freihand::read(&opts).with_context(|| format!("reading {what}"))?,
+                    &what,
+                )?
             }
-            DataSpec::Hint { annotations, images } => {
+            DataSpec::Hint {
+                annotations,
+                images,
+            } => {
                 let mut opts = hint::HintOptions::new(annotations, images, "hint");
                 opts.skip_missing = skip_missing;
                 let what = format!("HInt annotations in {}", annotations.display());
-                read(hint::read(&opts).with_context(|| format!("reading {what}"))?, &what)?
+                read(
+                    hint::read(&opts).with_context(|| format!("reading {what}"))?,
+                    &what,
+                )?
             }
-            DataSpec::Coco { annotation_file, images } => {
+            DataSpec::Coco {
+                annotation_file,
+                images,
+            } => {
                 let mut opts = coco_wholebody::CocoWholeBodyOptions::new(annotation_file, images);
                 opts.skip_missing = skip_missing;
                 let what = format!("COCO-WholeBody annotations {}", annotation_file.display());
-                read(coco_wholebody::read(&opts).with_context(|| format!("reading {what}"))?, &what)?
+                read(
+                    coco_wholebody::read(&opts).with_context(|| format!("reading {what}"))?,
+                    &what,
+                )?
             }
         };
         if samples.is_empty() {
@@ -127,15 +167,22 @@ impl DataSpec {
     /// A short name for reports: the folder's (or file's) name with the reader prefix.
     pub fn name(&self) -> String {
         let base = |p: &Path| {
-            p.file_name()
-                .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+            p.file_name().map_or_else(
+                || p.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            )
         };
         match self {
             DataSpec::Stored(dir) => base(dir),
             DataSpec::Freihand { root, split: None } => format!("freihand:{}", base(root)),
-            DataSpec::Freihand { root, split: Some(s) } => format!("freihand-{}:{}", s.prefix(), base(root)),
+            DataSpec::Freihand {
+                root,
+                split: Some(s),
+            } => format!("freihand-{}:{}", s.prefix(), base(root)),
             DataSpec::Hint { annotations, .. } => format!("hint:{}", base(annotations)),
-            DataSpec::Coco { annotation_file, .. } => format!("coco:{}", base(annotation_file)),
+            DataSpec::Coco {
+                annotation_file, ..
+            } => format!("coco:{}", base(annotation_file)),
         }
     }
 }
@@ -146,16 +193,44 @@ mod tests {
 
     #[test]
     fn arguments_parse_into_readers() {
-        let check = |arg: &str, want: DataSpec| assert_eq!(DataSpec::parse(arg).unwrap(), want, "{arg}");
+        let check =
+            |arg: &str, want: DataSpec| assert_eq!(DataSpec::parse(arg).unwrap(), want, "{arg}");
         check("data/studio", DataSpec::Stored("data/studio".into()));
-        check("freihand:/d/fh", DataSpec::Freihand { root: "/d/fh".into(), split: None });
+        check(
+            "freihand:/d/fh",
+            DataSpec::Freihand {
+                root: "/d/fh".into(),
+                split: None,
+            },
+        );
         check(
             "freihand-evaluation:/d/fh",
-            DataSpec::Freihand { root: "/d/fh".into(), split: Some(freihand::Split::Evaluation) },
+            DataSpec::Freihand {
+                root: "/d/fh".into(),
+                split: Some(freihand::Split::Evaluation),
+            },
         );
-        check("hint:/h/ann", DataSpec::Hint { annotations: "/h/ann".into(), images: "/h/ann".into() });
-        check("hint:/h/ann,/h/img", DataSpec::Hint { annotations: "/h/ann".into(), images: "/h/img".into() });
-        check("coco:/c/a.json", DataSpec::Coco { annotation_file: "/c/a.json".into(), images: "/c".into() });
+        check(
+            "hint:/h/ann",
+            DataSpec::Hint {
+                annotations: "/h/ann".into(),
+                images: "/h/ann".into(),
+            },
+        );
+        check(
+            "hint:/h/ann,/h/img",
+            DataSpec::Hint {
+                annotations: "/h/ann".into(),
+                images: "/h/img".into(),
+            },
+        );
+        check(
+            "coco:/c/a.json",
+            DataSpec::Coco {
+                annotation_file: "/c/a.json".into(),
+                images: "/c".into(),
+            },
+        );
         for bad in ["mpii:/x", "coco:"] {
             assert!(DataSpec::parse(bad).is_err(), "{bad}");
         }

@@ -135,11 +135,24 @@ fn csv(rows: &[Row]) -> String {
     let mut out = String::from(CSV_HEADER);
     out.push('\n');
     for r in rows {
-        let mut cells = vec![csv_text(&r.model), csv_text(&r.dataset), r.samples.to_string()];
+        let mut cells = vec![
+            csv_text(&r.model),
+            csv_text(&r.dataset),
+            r.samples.to_string(),
+        ];
         for group in [&r.pck_all, &r.pck_visible, &r.pck_occluded] {
             cells.extend(group.iter().map(|v| num(*v)));
         }
-        cells.extend([r.pa_mpjpe_mm, r.pa_mpvpe_mm, r.f5, r.f15, r.mpjpe_rootrel_mm].map(num));
+        cells.extend(
+            [
+                r.pa_mpjpe_mm,
+                r.pa_mpvpe_mm,
+                r.f5,
+                r.f15,
+                r.mpjpe_rootrel_mm,
+            ]
+            .map(num),
+        );
         out.push_str(&cells.join(","));
         out.push('\n');
     }
@@ -167,21 +180,39 @@ struct ConfigArg {
 }
 
 fn read_config_arg(arg: Option<&str>) -> anyhow::Result<ConfigArg> {
-    let Some(arg) = arg else { return Ok(ConfigArg { model: None, train: None }) };
+    let Some(arg) = arg else {
+        return Ok(ConfigArg {
+            model: None,
+            train: None,
+        });
+    };
     if arg.ends_with(".toml") {
-        let text = std::fs::read_to_string(arg).with_context(|| format!("reading train config {arg}"))?;
+        let text =
+            std::fs::read_to_string(arg).with_context(|| format!("reading train config {arg}"))?;
         let cfg = TrainConfig::from_toml_str(&text, arg)?;
-        return Ok(ConfigArg { model: Some(cfg.model.clone()), train: Some(cfg) });
+        return Ok(ConfigArg {
+            model: Some(cfg.model.clone()),
+            train: Some(cfg),
+        });
     }
-    Ok(ConfigArg { model: Some(load_config_arg(Path::new(arg))?), train: None })
+    Ok(ConfigArg {
+        model: Some(load_config_arg(Path::new(arg))?),
+        train: None,
+    })
 }
 
 /// Scores one model on every dataset.
-fn score(model: &hamer::model::Hamer, label: &str, data: &[(String, Vec<hamer::data::sample::Sample>)], opts: &EvalOptions) -> anyhow::Result<Vec<Row>> {
+fn score(
+    model: &hamer::model::Hamer,
+    label: &str,
+    data: &[(String, Vec<hamer::data::sample::Sample>)],
+    opts: &EvalOptions,
+) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::with_capacity(data.len());
     for (name, samples) in data {
         let t0 = std::time::Instant::now();
-        let r = evaluate(model, samples, opts).with_context(|| format!("evaluating {label} on {name}"))?;
+        let r = evaluate(model, samples, opts)
+            .with_context(|| format!("evaluating {label} on {name}"))?;
         let row = Row::new(label, name, samples.len(), r.report);
         let pct = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.1}", 100.0 * x));
         eprintln!(
@@ -217,7 +248,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         data.push((spec.name(), samples));
     }
     let baseline = if args.baseline_mean_pose {
-        let train_arg = args.train_data.as_deref().context("--baseline-mean-pose needs --train-data")?;
+        let train_arg = args
+            .train_data
+            .as_deref()
+            .context("--baseline-mean-pose needs --train-data")?;
         let train_cfg = match &given.train {
             Some(cfg) => cfg.clone(),
             None => {
@@ -228,24 +262,39 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
                         args.checkpoint.display()
                     )
                 })?;
-                let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+                let text = std::fs::read_to_string(&path)
+                    .with_context(|| format!("reading {}", path.display()))?;
                 TrainConfig::from_toml_str(&text, &path.display().to_string())?
             }
         };
         let train_set = DataSpec::parse(train_arg)?
             .load(Purpose::Train, args.skip_missing, &hands_mean)
             .with_context(|| format!("loading the baseline's training data {train_arg}"))?;
-        Some(mean_pose_model(&train_cfg, &hands, &train_set, device).context("building the mean-pose baseline")?)
+        Some(
+            mean_pose_model(&train_cfg, &hands, &train_set, device)
+                .context("building the mean-pose baseline")?,
+        )
     } else {
         None
     };
-    let model = checkpoint::load(&args.checkpoint, given.model.as_ref(), hands.right(), device)
-        .with_context(|| format!("loading {}", args.checkpoint.display()))?;
-    let rescale_factor = args.rescale_factor.or(given.train.as_ref().map(|t| t.rescale_factor)).unwrap_or(2.0);
+    let model = checkpoint::load(
+        &args.checkpoint,
+        given.model.as_ref(),
+        hands.right(),
+        device,
+    )
+    .with_context(|| format!("loading {}", args.checkpoint.display()))?;
+    let rescale_factor = args
+        .rescale_factor
+        .or(given.train.as_ref().map(|t| t.rescale_factor))
+        .unwrap_or(2.0);
     if !(rescale_factor.is_finite() && rescale_factor > 0.0) {
         bail!("--rescale-factor must be positive, got {rescale_factor}");
     }
-    let opts = EvalOptions { batch_size: args.batch_size, rescale_factor };
+    let opts = EvalOptions {
+        batch_size: args.batch_size,
+        rescale_factor,
+    };
 
     let label = args.checkpoint.display().to_string();
     let mut rows = score(&model, &label, &data, &opts)?;
@@ -280,7 +329,11 @@ mod tests {
     #[test]
     fn output_paths_add_both_extensions() {
         let check = |out: &str, json: &str, csv: &str| {
-            assert_eq!(output_paths(Path::new(out)), (PathBuf::from(json), PathBuf::from(csv)), "{out}");
+            assert_eq!(
+                output_paths(Path::new(out)),
+                (PathBuf::from(json), PathBuf::from(csv)),
+                "{out}"
+            );
         };
         check("results", "results.json", "results.csv");
         check("r/tiny.json", "r/tiny.json", "r/tiny.csv");

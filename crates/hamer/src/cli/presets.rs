@@ -11,7 +11,15 @@ use hamer::train::{Schedule, TrainConfig};
 use heads::losses::LossWeights;
 
 /// Names accepted by [`train_preset`], smallest first.
-pub const TRAIN_PRESETS: [&str; 7] = ["tiny", "cpu_vit", "cpu_resnet", "small", "small_resnet", "hamer", "hamer_resnet50"];
+pub const TRAIN_PRESETS: [&str; 7] = [
+    "tiny",
+    "cpu_vit",
+    "cpu_resnet",
+    "small",
+    "small_resnet",
+    "hamer",
+    "hamer_resnet50",
+];
 
 /// What `--print-config` prints without a name: the ViT model the CPU ablation trains.
 pub const DEFAULT_PRINTED: &str = "cpu_vit";
@@ -23,7 +31,12 @@ const CPU_WINDOW: [i64; 2] = [128, 96];
 pub fn tiny_model() -> Config {
     let mut vit = vit::vit::Config::tiny();
     vit.img_size = [64, 48];
-    Config { backbone: BackboneSpec::Vit(vit), head: HeadSpec::Preset(HeadPreset::Tiny), focal_length: 1250.0, image_size: 64 }
+    Config {
+        backbone: BackboneSpec::Vit(vit),
+        head: HeadSpec::Preset(HeadPreset::Tiny),
+        focal_length: 1250.0,
+        image_size: 64,
+    }
 }
 
 /// The CPU ablation's large-model cell: ViT width 192, 6 blocks, 3 heads, 128x96, small head.
@@ -31,14 +44,24 @@ pub fn cpu_vit_model() -> Config {
     let mut vit = vit::vit::Config::vit_ti();
     vit.depth = 6;
     vit.img_size = CPU_WINDOW;
-    Config { backbone: BackboneSpec::Vit(vit), head: HeadSpec::Preset(HeadPreset::Small), focal_length: 2500.0, image_size: 128 }
+    Config {
+        backbone: BackboneSpec::Vit(vit),
+        head: HeadSpec::Preset(HeadPreset::Small),
+        focal_length: 2500.0,
+        image_size: 128,
+    }
 }
 
 /// The CPU ablation's base-design cell: ResNet-50 layout at width 16, 128x96, small head.
 pub fn cpu_resnet_model() -> Config {
     let mut resnet = vit::resnet::Config::resnet50_w16();
     resnet.img_size = CPU_WINDOW;
-    Config { backbone: BackboneSpec::Resnet(resnet), head: HeadSpec::Preset(HeadPreset::Small), focal_length: 2500.0, image_size: 128 }
+    Config {
+        backbone: BackboneSpec::Resnet(resnet),
+        head: HeadSpec::Preset(HeadPreset::Small),
+        focal_length: 2500.0,
+        image_size: 128,
+    }
 }
 
 /// The model of a training preset.

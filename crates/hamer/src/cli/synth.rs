@@ -81,7 +81,8 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     }
     let mut cfg = args.domain.config(args.seed, args.count, args.image_size);
     cfg.spp = args.spp;
-    cfg.validate().context("checking the synthetic configuration")?;
+    cfg.validate()
+        .context("checking the synthetic configuration")?;
     let hash = store::config_hash(&cfg);
     let made = store::generate_or_reuse(&args.out, &cfg, HandModels::builtin()?)
         .with_context(|| format!("generating the dataset in {}", args.out.display()))?;

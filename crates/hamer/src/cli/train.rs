@@ -82,8 +82,9 @@ pub struct TrainArgs {
 
 /// The config text of preset `name`, with a header saying how to use it.
 pub fn printed_config(name: &str) -> anyhow::Result<String> {
-    let cfg = train_preset(name)
-        .with_context(|| format!("unknown config preset {name:?} (expected one of {TRAIN_PRESETS:?})"))?;
+    let cfg = train_preset(name).with_context(|| {
+        format!("unknown config preset {name:?} (expected one of {TRAIN_PRESETS:?})")
+    })?;
     Ok(format!(
         "# hamer train config (preset `{name}`); edit it and pass it with --config FILE.\n\
          # Every field is required; unknown fields are rejected.\n{}",
@@ -93,9 +94,14 @@ pub fn printed_config(name: &str) -> anyhow::Result<String> {
 
 /// Reads `--config` (a file, else a preset name) or, for `--resume` without it,
 /// the run's own config.toml. Returns the config and a name for errors.
-fn read_config(arg: Option<&str>, out: &Path, resume: bool) -> anyhow::Result<(TrainConfig, String)> {
+fn read_config(
+    arg: Option<&str>,
+    out: &Path,
+    resume: bool,
+) -> anyhow::Result<(TrainConfig, String)> {
     let from_file = |path: &Path| -> anyhow::Result<(TrainConfig, String)> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading train config {}", path.display()))?;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading train config {}", path.display()))?;
         let name = path.display().to_string();
         Ok((TrainConfig::from_toml_str(&text, &name)?, name))
     };
@@ -162,15 +168,25 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     };
     let run = RunDir::new(out);
     if args.resume && !run.last().is_file() {
-        eprintln!("no resume state {}; starting at step 0", run.last().display());
+        eprintln!(
+            "no resume state {}; starting at step 0",
+            run.last().display()
+        );
     }
     tch::manual_seed(cfg.seed as i64);
-    let opts = RunOptions { device, resume: args.resume, progress: !args.quiet, stop_after: args.stop_after };
+    let opts = RunOptions {
+        device,
+        resume: args.resume,
+        progress: !args.quiet,
+        stop_after: args.stop_after,
+    };
     let n_train = train_set.len();
     let summary = train(&cfg, &hands, Arc::new(train_set), &val, &run, &opts)
         .with_context(|| format!("training {} on {data}", out.display()))?;
 
-    let resumed = summary.resumed_from.map_or(String::new(), |s| format!(", resumed from step {s}"));
+    let resumed = summary
+        .resumed_from
+        .map_or(String::new(), |s| format!(", resumed from step {s}"));
     println!(
         "run {}: step {} of {} ({} this call{resumed}), {} of {n_train} training samples used",
         out.display(),
@@ -180,8 +196,15 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         summary.train_samples
     );
     let loss = |l: Option<f64>| l.map_or("n/a".to_string(), |v| format!("{v:.5}"));
-    println!("loss: first {}, last {}", loss(summary.first_loss), loss(summary.last_loss));
-    println!("{:.2} samples/s over {:.1} s", summary.samples_per_s, summary.wall_clock_s);
+    println!(
+        "loss: first {}, last {}",
+        loss(summary.first_loss),
+        loss(summary.last_loss)
+    );
+    println!(
+        "{:.2} samples/s over {:.1} s",
+        summary.samples_per_s, summary.wall_clock_s
+    );
     if let Some((step, pck)) = summary.val_curve.last() {
         println!("validation PCK@0.1 at step {step}: {pck:.4}");
     }
