@@ -87,6 +87,44 @@ pub struct Schedule {
     pub eval_every: usize,
     /// Steps between log lines.
     pub log_every: usize,
+    /// Steps of linear learning-rate warm-up from `lr / warmup_steps` to `lr` (0: none).
+    #[serde(default)]
+    pub warmup_steps: usize,
+    /// The learning rate after warm-up: constant (HaMeR's schedule) or a cosine decay.
+    #[serde(default)]
+    pub decay: LrDecay,
+    /// With cosine decay, the learning rate at the last step as a fraction of `lr`.
+    #[serde(default)]
+    pub min_lr_ratio: f64,
+}
+
+/// Learning-rate shape after the warm-up.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrDecay {
+    /// `lr` until the end, as HaMeR trains.
+    #[default]
+    Constant,
+    /// Half a cosine period from `lr` down to `lr * min_lr_ratio` at the last step.
+    Cosine,
+}
+
+impl Schedule {
+    /// The learning rate of the update made at `step` (0-based).
+    pub fn lr_at(&self, step: usize) -> f64 {
+        if step < self.warmup_steps {
+            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        match self.decay {
+            LrDecay::Constant => self.lr,
+            LrDecay::Cosine => {
+                let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
+                let progress = ((step - self.warmup_steps) as f64 / span).min(1.0);
+                let floor = self.lr * self.min_lr_ratio;
+                floor + (self.lr - floor) * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+            }
+        }
+    }
 }
 
 /// Everything a training run depends on, saved inside its checkpoints.
@@ -119,8 +157,15 @@ impl TrainConfig {
         if s.steps == 0 || s.batch_size == 0 {
             return bad(format!("schedule.steps ({}) and schedule.batch_size ({}) must be positive", s.steps, s.batch_size));
         }
-        if !(s.lr.is_finite() && s.lr > 0.0) || !(s.weight_decay.is_finite() && s.weight_decay >= 0.0) || !(s.grad_clip.is_finite() && s.grad_clip >= 0.0) {
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        if !(s.lr.is_finite() && s.lr > 0.0 && non_negative(s.weight_decay) && non_negative(s.grad_clip)) {
             return bad(format!("schedule.lr ({}), weight_decay ({}) and grad_clip ({}) must be finite, lr positive", s.lr, s.weight_decay, s.grad_clip));
+        }
+        if !(s.min_lr_ratio.is_finite() && (0.0..=1.0).contains(&s.min_lr_ratio)) {
+            return bad(format!("schedule.min_lr_ratio must be in [0, 1], got {}", s.min_lr_ratio));
+        }
+        if s.warmup_steps >= s.steps && s.warmup_steps > 0 {
+            return bad(format!("schedule.warmup_steps ({}) must be smaller than schedule.steps ({})", s.warmup_steps, s.steps));
         }
         if !(self.data_fraction > 0.0 && self.data_fraction <= 1.0) {
             return bad(format!("data_fraction must be in (0, 1], got {}", self.data_fraction));
@@ -548,6 +593,7 @@ pub fn train(
         let batch = loader.next_batch().ok_or_else(|| TrainError::Io { path: run.dir.clone(), message: "the data loader stopped early".into() })?;
         debug_assert_eq!(batch.step, step);
         let bt = to_tensors(&batch, opts.device);
+        opt.lr = cfg.schedule.lr_at(step);
         // Generator step.
         opt.zero_grad();
         set_disc_grad(false);
@@ -665,4 +711,30 @@ pub fn mean_pose_model(cfg: &TrainConfig, hands: &crate::data::synth::HandModels
         }
     });
     Ok(model)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn schedule(decay: LrDecay, warmup_steps: usize) -> Schedule {
+        Schedule { steps: 100, batch_size: 8, lr: 1e-3, weight_decay: 0.0, grad_clip: 0.0, checkpoint_every: 10, eval_every: 0, log_every: 1, warmup_steps, decay, min_lr_ratio: 0.1 }
+    }
+
+    #[test]
+    fn learning_rate_schedules() {
+        let c = schedule(LrDecay::Constant, 0);
+        assert!((0..100).all(|s| c.lr_at(s) == 1e-3));
+        let w = schedule(LrDecay::Constant, 10);
+        assert!((w.lr_at(0) - 1e-4).abs() < 1e-12 && (w.lr_at(9) - 1e-3).abs() < 1e-12 && w.lr_at(50) == 1e-3);
+        let k = schedule(LrDecay::Cosine, 10);
+        assert!((k.lr_at(10) - 1e-3).abs() < 1e-12, "cosine starts at lr after warm-up");
+        // Halfway through the decay: the midpoint of lr and the floor.
+        assert!((k.lr_at(55) - 0.5 * (1e-3 + 1e-4)).abs() < 1e-9, "{}", k.lr_at(55));
+        assert!((k.lr_at(100) - 1e-4).abs() < 1e-12);
+        assert!((10..100).all(|s| k.lr_at(s + 1) <= k.lr_at(s)), "cosine decay is monotone");
+        // Old configs (without the new fields) still parse, as constant schedules.
+        let old: Schedule = toml::from_str("steps = 5\nbatch_size = 2\nlr = 1e-4\nweight_decay = 0.0\ngrad_clip = 1.0\ncheckpoint_every = 5\neval_every = 0\nlog_every = 1\n").unwrap();
+        assert_eq!((old.warmup_steps, old.decay), (0, LrDecay::Constant));
+    }
 }

@@ -8,7 +8,7 @@ use hamer::data::augment::AugmentConfig;
 use hamer::data::synth::{Domain, HandModels, SynthConfig, World};
 use hamer::evaluate::{evaluate, EvalOptions};
 use hamer::model::{BackboneSpec, Config, HeadPreset, HeadSpec};
-use hamer::train::{mean_pose_model, train, RunDir, RunOptions, Schedule, TrainConfig};
+use hamer::train::{mean_pose_model, train, LrDecay, RunDir, RunOptions, Schedule, TrainConfig};
 use heads::losses::LossWeights;
 use tch::Device;
 
@@ -18,7 +18,7 @@ fn config(steps: usize) -> TrainConfig {
     TrainConfig {
         seed: 3,
         model: Config { backbone: BackboneSpec::Vit(vit), head: HeadSpec::Preset(HeadPreset::Tiny), focal_length: 2500.0, image_size: 128 },
-        schedule: Schedule { steps, batch_size: 8, lr: 1e-3, weight_decay: 1e-4, grad_clip: 1.0, checkpoint_every: 10, eval_every: 0, log_every: 1 },
+        schedule: Schedule { steps, batch_size: 8, lr: 1e-3, weight_decay: 1e-4, grad_clip: 1.0, checkpoint_every: 10, eval_every: 0, log_every: 1, warmup_steps: 0, decay: LrDecay::Constant, min_lr_ratio: 0.0 },
         loss: LossWeights::hamer(),
         augment: AugmentConfig::hamer(),
         rescale_factor: 2.0,
