@@ -135,6 +135,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let mut cells = Vec::new();
     let mut all_curves = Vec::new();
     let mut models = Vec::new();
+    let mut reused_rows = Vec::new();
     for (k, (row, family, scale)) in ROWS.iter().enumerate() {
         let backbone = match family {
             Family::Resnet => &p.resnet,
@@ -152,6 +153,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         let cached = std::fs::read_to_string(&record_path).ok().and_then(|t| serde_json::from_str::<CellRecord>(&t).ok()).filter(|r| r.config_hash == hash);
         if let (true, Some(record)) = (opts.resume, cached) {
             say(format!("cell {}/4 {row}: finished earlier, re-using {}", k + 1, dir.display()));
+            reused_rows.push(row.to_string());
             models.push(hamer::checkpoint::load(&run.model(), None, hands.right(), opts.device)?);
             all_curves.push(record.curves);
             cells.push(record.result);
@@ -183,6 +185,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
             steps: summary.steps,
             seed: cfg.seed,
             wall_clock_s: t0.elapsed().as_secs_f64(),
+            resumed_from: summary.resumed_from,
             wild,
             studio,
         };
@@ -198,10 +201,10 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let base_cfg = p.train_config(&p.resnet, 1.0);
     let baseline_model = mean_pose_model(&base_cfg, &hands, &train_set, opts.device)?;
     let (wild, studio) = score(&baseline_model, "mean pose", "none", 0.0, &tests, &eval_opts)?;
-    let baseline = CellResult { row: "Mean-pose baseline".into(), backbone: "none".into(), data_fraction: 0.0, train_samples: 0, steps: 0, seed: p.seed, wall_clock_s: 0.0, wild, studio };
+    let baseline = CellResult { row: "Mean-pose baseline".into(), backbone: "none".into(), data_fraction: 0.0, train_samples: 0, steps: 0, seed: p.seed, wall_clock_s: 0.0, resumed_from: None, wild, studio };
 
     // 4. Reports, curves, figure sheets.
-    let report = GridReport { preset: p.name.clone(), synthetic: true, commit: opts.commit.clone(), total_wall_clock_s: t_start.elapsed().as_secs_f64(), baseline: Some(baseline), cells };
+    let report = GridReport { preset: p.name.clone(), synthetic: true, commit: opts.commit.clone(), total_wall_clock_s: t_start.elapsed().as_secs_f64(), reused_rows, baseline: Some(baseline), cells };
     write_atomic(&opts.out.join("report.md"), &report.markdown())?;
     write_atomic(&opts.out.join("table.tex"), &report.latex())?;
     write_atomic(&opts.out.join("results.csv"), &report.csv())?;

@@ -63,7 +63,12 @@ pub struct CellResult {
     pub train_samples: usize,
     pub steps: usize,
     pub seed: u64,
+    /// Training wall-clock of the call that finished the cell (for a resumed cell, the
+    /// resumed part only).
     pub wall_clock_s: f64,
+    /// The step a resumed cell continued from (`None`: trained in one call).
+    #[serde(default)]
+    pub resumed_from: Option<usize>,
     pub wild: Vec<DomainPck>,
     pub studio: Studio3d,
 }
@@ -75,7 +80,11 @@ pub struct GridReport {
     pub preset: String,
     pub synthetic: bool,
     pub commit: Option<String>,
+    /// Wall-clock of the call that wrote the report.
     pub total_wall_clock_s: f64,
+    /// Rows whose finished cell was re-used from an earlier call (`--resume`).
+    #[serde(default)]
+    pub reused_rows: Vec<String>,
     /// The mean-pose baseline (untrained model outputting the mean parameters).
     pub baseline: Option<CellResult>,
     pub cells: Vec<CellResult>,
@@ -152,7 +161,11 @@ impl GridReport {
         if let Some(commit) = &self.commit {
             let _ = writeln!(s, "Commit: `{commit}`. ");
         }
-        let _ = writeln!(s, "Total wall-clock: {:.1} s.\n", self.total_wall_clock_s);
+        if self.reused_rows.is_empty() {
+            let _ = writeln!(s, "Total wall-clock: {:.1} s.\n", self.total_wall_clock_s);
+        } else {
+            let _ = writeln!(s, "Wall-clock of this call: {:.1} s; re-used from an earlier call: {}.\n", self.total_wall_clock_s, self.reused_rows.join(", "));
+        }
         for subset in SUBSETS {
             let _ = writeln!(s, "## PCK, {subset} joints (%)\n");
             s.push_str("| row |");
@@ -196,8 +209,15 @@ impl GridReport {
         for c in self.rows() {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {} | {:.1} |",
-                c.row, c.backbone, c.data_fraction, c.train_samples, c.steps, c.seed, c.wall_clock_s
+                "| {} | {} | {} | {} | {} | {} | {:.1}{} |",
+                c.row,
+                c.backbone,
+                c.data_fraction,
+                c.train_samples,
+                c.steps,
+                c.seed,
+                c.wall_clock_s,
+                c.resumed_from.map_or(String::new(), |step| format!(" (resumed at step {step})"))
             );
         }
         s.push_str("\n## The paper's Table 5, for reference\n\nNew Days, all joints, PCK (%):\n\n| row | @0.05 | @0.1 | @0.15 |\n|---|---|---|---|\n");
@@ -285,6 +305,7 @@ mod tests {
             steps: 10,
             seed: 1,
             wall_clock_s: 2.0,
+            resumed_from: None,
             wild: ["third_person", "egocentric"]
                 .iter()
                 .map(|d| DomainPck {
@@ -304,9 +325,22 @@ mod tests {
             synthetic: true,
             commit: None,
             total_wall_clock_s: 8.0,
+            reused_rows: Vec::new(),
             baseline: None,
             cells: vec![cell("Base design", 0.1), cell("+ large data", 0.2), cell("+ large model", 0.05), cell("HaMeR", 0.3)],
         }
+    }
+
+    #[test]
+    fn resumed_and_reused_cells_are_stated() {
+        let mut g = grid();
+        assert!(g.markdown().contains("Total wall-clock: 8.0 s."));
+        g.reused_rows = vec!["Base design".into()];
+        g.cells[2].resumed_from = Some(400);
+        let md = g.markdown();
+        assert!(md.contains("Wall-clock of this call: 8.0 s; re-used from an earlier call: Base design."), "{md}");
+        assert!(md.contains("| 2.0 (resumed at step 400) |"), "{md}");
+        assert!(!md.contains("Total wall-clock"));
     }
 
     #[test]
