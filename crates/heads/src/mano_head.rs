@@ -306,9 +306,9 @@ impl ManoHead {
     pub fn new(p: nn::Path, cfg: &HeadConfig) -> Result<Self, HeadError> {
         cfg.validate()?;
         let transformer = TransformerDecoder::new(&p / "transformer", cfg, cfg.token_dim());
-        let decpose = nn::linear(&p / "decpose", cfg.dim, cfg.npose(), Default::default());
-        let decshape = nn::linear(&p / "decshape", cfg.dim, NUM_BETAS, Default::default());
-        let deccam = nn::linear(&p / "deccam", cfg.dim, NUM_CAM, Default::default());
+        let decpose = crate::transformer::torch_linear(&p / "decpose", cfg.dim, cfg.npose(), true);
+        let decshape = crate::transformer::torch_linear(&p / "decshape", cfg.dim, NUM_BETAS, true);
+        let deccam = crate::transformer::torch_linear(&p / "deccam", cfg.dim, NUM_CAM, true);
         let init_hand_pose = p.zeros_no_train("init_hand_pose", &[1, cfg.npose()]);
         let init_betas = p.zeros_no_train("init_betas", &[1, NUM_BETAS]);
         let init_cam = p.zeros_no_train("init_cam", &[1, NUM_CAM]);

@@ -15,6 +15,16 @@ use tch::{nn, nn::Module, Tensor};
 
 use crate::mano_head::HeadConfig;
 
+/// A linear layer initialised as PyTorch's `nn.Linear` is (`kaiming_uniform_(a=sqrt(5))`:
+/// weight and bias uniform in `±1/sqrt(fan_in)`), which HaMeR's head keeps. tch's own
+/// default (Kaiming-uniform with the ReLU gain) starts 2.45x larger, which saturates the
+/// attention softmax of a head trained from scratch. Loaded checkpoints overwrite it.
+pub fn torch_linear(p: nn::Path, in_dim: i64, out_dim: i64, bias: bool) -> nn::Linear {
+    let bound = 1.0 / (in_dim.max(1) as f64).sqrt();
+    let init = nn::Init::Uniform { lo: -bound, up: bound };
+    nn::linear(p, in_dim, out_dim, nn::LinearConfig { ws_init: init, bs_init: Some(init), bias })
+}
+
 /// `[B, N, heads*d]` → `[B, heads, N, d]` (einops `b n (h d) -> b h n d`).
 fn split_heads(xs: &Tensor, heads: i64) -> Tensor {
     let (b, n, inner) = xs.size3().expect("B x N x inner");
@@ -50,7 +60,7 @@ struct OutProjection(Option<nn::Linear>);
 impl OutProjection {
     fn new(p: nn::Path, cfg: &HeadConfig) -> Self {
         let project = !(cfg.heads == 1 && cfg.dim_head == cfg.dim);
-        Self(project.then(|| nn::linear(p / "to_out" / "0", cfg.inner_dim(), cfg.dim, Default::default())))
+        Self(project.then(|| torch_linear(p / "to_out" / "0", cfg.inner_dim(), cfg.dim, true)))
     }
 
     fn forward(&self, xs: Tensor, p: f64, train: bool) -> Tensor {
@@ -71,9 +81,8 @@ struct SelfAttention {
 
 impl SelfAttention {
     fn new(p: nn::Path, cfg: &HeadConfig) -> Self {
-        let no_bias = nn::LinearConfig { bias: false, ..Default::default() };
         Self {
-            to_qkv: nn::linear(&p / "to_qkv", cfg.dim, 3 * cfg.inner_dim(), no_bias),
+            to_qkv: torch_linear(&p / "to_qkv", cfg.dim, 3 * cfg.inner_dim(), false),
             to_out: OutProjection::new(p, cfg),
             heads: cfg.heads,
             dropout: cfg.dropout,
@@ -99,10 +108,9 @@ struct CrossAttention {
 
 impl CrossAttention {
     fn new(p: nn::Path, cfg: &HeadConfig) -> Self {
-        let no_bias = nn::LinearConfig { bias: false, ..Default::default() };
         Self {
-            to_kv: nn::linear(&p / "to_kv", cfg.context_dim, 2 * cfg.inner_dim(), no_bias),
-            to_q: nn::linear(&p / "to_q", cfg.dim, cfg.inner_dim(), no_bias),
+            to_kv: torch_linear(&p / "to_kv", cfg.context_dim, 2 * cfg.inner_dim(), false),
+            to_q: torch_linear(&p / "to_q", cfg.dim, cfg.inner_dim(), false),
             to_out: OutProjection::new(p, cfg),
             heads: cfg.heads,
             dropout: cfg.dropout,
@@ -131,8 +139,8 @@ struct FeedForward {
 impl FeedForward {
     fn new(p: nn::Path, cfg: &HeadConfig) -> Self {
         Self {
-            fc1: nn::linear(&p / "net" / "0", cfg.dim, cfg.mlp_dim, Default::default()),
-            fc2: nn::linear(&p / "net" / "3", cfg.mlp_dim, cfg.dim, Default::default()),
+            fc1: torch_linear(&p / "net" / "0", cfg.dim, cfg.mlp_dim, true),
+            fc2: torch_linear(&p / "net" / "3", cfg.mlp_dim, cfg.dim, true),
             dropout: cfg.dropout,
         }
     }
@@ -192,7 +200,7 @@ impl TransformerDecoder {
     /// Variables under `p` (the head's `transformer`); `token_dim` is the width of
     /// the input tokens (1 for HaMeR's zero token).
     pub fn new(p: nn::Path, cfg: &HeadConfig, token_dim: i64) -> Self {
-        let to_token_embedding = nn::linear(&p / "to_token_embedding", token_dim, cfg.dim, Default::default());
+        let to_token_embedding = torch_linear(&p / "to_token_embedding", token_dim, cfg.dim, true);
         // torch.randn(1, num_tokens, dim) in the official code.
         let pos_embedding = p.var("pos_embedding", &[1, 1, cfg.dim], nn::Init::Randn { mean: 0.0, stdev: 1.0 });
         let layers = (0..cfg.depth).map(|i| DecoderLayer::new(&p / "transformer" / "layers" / i, cfg)).collect();

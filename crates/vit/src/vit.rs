@@ -29,6 +29,14 @@ use tch::{nn, nn::Module, nn::ModuleT, Tensor};
 
 use crate::{Backbone, ConfigError};
 
+/// A linear layer initialised as ViTPose's `_init_weights` does (weight normal with std 0.02,
+/// truncated at ±2 std there — the truncation is not reproduced — and zero bias); tch's
+/// default would start about 5x larger at width 192. Loaded checkpoints overwrite it.
+fn vitpose_linear(p: nn::Path, in_dim: i64, out_dim: i64, bias: bool) -> nn::Linear {
+    let cfg = nn::LinearConfig { ws_init: nn::Init::Randn { mean: 0.0, stdev: 0.02 }, bs_init: Some(nn::Init::Const(0.0)), bias };
+    nn::linear(p, in_dim, out_dim, cfg)
+}
+
 /// Architecture of a [`VisionTransformer`]. Field names follow the keyword
 /// arguments of the official `ViT.__init__`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -342,8 +350,8 @@ struct Attention {
 impl Attention {
     fn new(p: nn::Path, cfg: &Config) -> Self {
         let c = cfg.embed_dim;
-        let qkv = nn::linear(&p / "qkv", c, 3 * c, nn::LinearConfig { bias: cfg.qkv_bias, ..Default::default() });
-        let proj = nn::linear(&p / "proj", c, c, Default::default());
+        let qkv = vitpose_linear(&p / "qkv", c, 3 * c, cfg.qkv_bias);
+        let proj = vitpose_linear(&p / "proj", c, c, true);
         Self { qkv, proj, num_heads: cfg.num_heads }
     }
 }
@@ -375,8 +383,8 @@ impl Mlp {
     fn new(p: nn::Path, cfg: &Config) -> Self {
         let hidden = cfg.mlp_hidden_dim();
         Self {
-            fc1: nn::linear(&p / "fc1", cfg.embed_dim, hidden, Default::default()),
-            fc2: nn::linear(&p / "fc2", hidden, cfg.embed_dim, Default::default()),
+            fc1: vitpose_linear(&p / "fc1", cfg.embed_dim, hidden, true),
+            fc2: vitpose_linear(&p / "fc2", hidden, cfg.embed_dim, true),
         }
     }
 }
@@ -428,12 +436,16 @@ pub struct VisionTransformer {
 
 impl VisionTransformer {
     /// Creates the variables under `p` (normally `root / "backbone"`) with
-    /// PyTorch-default-like random init (checkpoints overwrite them).
+    /// ViTPose's random init (checkpoints overwrite it).
     pub fn new(p: nn::Path, cfg: &Config) -> Result<Self, ConfigError> {
         cfg.validate()?;
+        // PyTorch's Conv2d default (uniform in ±1/sqrt(fan_in)), which ViTPose keeps for the patch embedding.
+        let bound = 1.0 / ((cfg.in_chans * cfg.patch_size * cfg.patch_size).max(1) as f64).sqrt();
         let conv_cfg = nn::ConvConfig {
             stride: cfg.patch_stride(),
             padding: cfg.patch_padding(),
+            ws_init: nn::Init::Uniform { lo: -bound, up: bound },
+            bs_init: nn::Init::Uniform { lo: -bound, up: bound },
             ..Default::default()
         };
         let proj = nn::conv2d(&p / "patch_embed" / "proj", cfg.in_chans, cfg.embed_dim, cfg.patch_size, conv_cfg);
