@@ -84,48 +84,52 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
     move |source| StoreError::Io { path: path.to_path_buf(), source }
 }
 
+/// Parses `dir/dataset.json`.
+fn read_index(dir: &Path) -> Result<Index> {
+    let path = dir.join("dataset.json");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    serde_json::from_str(&text).map_err(|e| StoreError::Index { path, message: e.to_string() })
+}
+
+/// Why `index` does not describe a complete dataset in `dir` (another format, a
+/// missing shard, shard counts that do not add up), or `None` when it does.
+fn incomplete(dir: &Path, index: &Index) -> Option<String> {
+    if index.format != FORMAT {
+        return Some(format!("format is `{}`, expected `{FORMAT}`", index.format));
+    }
+    if let Some(missing) = index.shards.iter().find(|s| !dir.join(&s.file).is_file()) {
+        return Some(format!("shard {} is missing", missing.file));
+    }
+    let total: usize = index.shards.iter().map(|s| s.count).sum();
+    (total != index.count).then(|| format!("the shards hold {total} samples, the index says {}", index.count))
+}
+
 /// Reads `dir/dataset.json` if it exists and describes a complete dataset made from
 /// a configuration with this hash; `Ok(None)` means "generate it".
 pub fn find_existing(dir: &Path, hash: &str) -> Result<Option<Index>> {
-    let path = dir.join("dataset.json");
-    if !path.exists() {
+    if !dir.join("dataset.json").exists() {
         return Ok(None);
     }
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    let index: Index = serde_json::from_str(&text).map_err(|e| StoreError::Index { path: path.clone(), message: e.to_string() })?;
-    if index.format != FORMAT || index.config_hash != hash {
-        return Ok(None);
-    }
-    let complete = index.shards.iter().all(|s| dir.join(&s.file).is_file())
-        && index.shards.iter().map(|s| s.count).sum::<usize>() == index.count;
-    Ok(complete.then_some(index))
+    let index = read_index(dir)?;
+    Ok((index.config_hash == hash && incomplete(dir, &index).is_none()).then_some(index))
 }
 
 /// Reads `dir/dataset.json` of a complete dataset, whatever configuration made it
 /// (for consumers such as `hamer train`); a missing folder, a missing or
 /// foreign index and missing shards are errors naming the path.
 pub fn open(dir: &Path) -> Result<Index> {
-    let not = |path: &Path, message: String| StoreError::NotADataset { path: path.to_path_buf(), message };
+    let not = |message: &str| StoreError::NotADataset { path: dir.to_path_buf(), message: message.into() };
     if !dir.is_dir() {
-        return Err(not(dir, "no such dataset folder".into()));
+        return Err(not("no such dataset folder"));
     }
-    let path = dir.join("dataset.json");
-    if !path.is_file() {
-        return Err(not(dir, "no dataset.json in the folder (make a dataset with `hamer synth`)".into()));
+    if !dir.join("dataset.json").is_file() {
+        return Err(not("no dataset.json in the folder (make a dataset with `hamer synth`)"));
     }
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    let index: Index = serde_json::from_str(&text).map_err(|e| StoreError::Index { path: path.clone(), message: e.to_string() })?;
-    if index.format != FORMAT {
-        return Err(StoreError::Index { path, message: format!("format is `{}`, expected `{FORMAT}`", index.format) });
+    let index = read_index(dir)?;
+    match incomplete(dir, &index) {
+        Some(message) => Err(StoreError::Index { path: dir.join("dataset.json"), message }),
+        None => Ok(index),
     }
-    if let Some(missing) = index.shards.iter().find(|s| !dir.join(&s.file).is_file()) {
-        return Err(StoreError::Index { path, message: format!("shard {} is missing", missing.file) });
-    }
-    let total: usize = index.shards.iter().map(|s| s.count).sum();
-    if total != index.count {
-        return Err(StoreError::Index { path, message: format!("the shards hold {total} samples, the index says {}", index.count) });
-    }
-    Ok(index)
 }
 
 /// Samples per shard written by [`generate_or_reuse`].
