@@ -17,8 +17,8 @@ use crate::mano_head::HeadConfig;
 
 /// A linear layer initialised as PyTorch's `nn.Linear` is (`kaiming_uniform_(a=sqrt(5))`:
 /// weight and bias uniform in `±1/sqrt(fan_in)`), which HaMeR's head keeps. tch's own
-/// default (Kaiming-uniform with the ReLU gain) starts 2.45x larger, which saturates the
-/// attention softmax of a head trained from scratch. Loaded checkpoints overwrite it.
+/// default (Kaiming-uniform with the ReLU gain) starts 2.45x larger, so a head trained
+/// from scratch would not start where the official one does. Loaded checkpoints overwrite it.
 pub fn torch_linear(p: nn::Path, in_dim: i64, out_dim: i64, bias: bool) -> nn::Linear {
     let bound = 1.0 / (in_dim.max(1) as f64).sqrt();
     let init = nn::Init::Uniform { lo: -bound, up: bound };

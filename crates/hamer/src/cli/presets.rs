@@ -7,7 +7,7 @@
 
 use hamer::data::augment::AugmentConfig;
 use hamer::model::{BackboneSpec, Config, HeadPreset, HeadSpec};
-use hamer::train::{Schedule, TrainConfig};
+use hamer::train::{LrDecay, Schedule, TrainConfig};
 use heads::losses::LossWeights;
 
 /// Names accepted by [`train_preset`], smallest first.
@@ -75,17 +75,12 @@ pub fn model_of(name: &str) -> Option<Config> {
     }
 }
 
-/// A schedule from the fields every schedule has; the trainer's optional fields
-/// (warm-up, decay, ...) keep their serde defaults, i.e. HaMeR's constant rate.
-fn schedule(fields: serde_json::Value) -> Schedule {
-    serde_json::from_value(fields).expect("the preset schedules name every required field")
-}
-
 /// The training configuration called `name` (see [`TRAIN_PRESETS`]).
 ///
 /// - `tiny`: 100 steps of batch 8 at lr 1e-3 (seconds on two cores);
-/// - `cpu_vit`, `cpu_resnet`, `small`, `small_resnet`: the CPU ablation's schedule
-///   (600 steps of batch 16, lr 3e-4, weight decay 1e-4, gradient clip 1);
+/// - `cpu_vit`, `cpu_resnet`, `small`, `small_resnet`: the schedule of the ablation's
+///   `cpu` preset (crates/ablate/presets/cpu.toml: 1200 steps of batch 16, lr 1e-4 with
+///   100 warm-up steps and a cosine decay to 5 %, weight decay 1e-4, gradient clip 1);
 /// - `hamer`, `hamer_resnet50`: the paper's optimiser (AdamW, lr 1e-5, weight decay
 ///   1e-4) on the full-size models; steps and batch size are a starting point for
 ///   one GPU, not the paper's multi-GPU run.
@@ -94,15 +89,24 @@ fn schedule(fields: serde_json::Value) -> Schedule {
 /// data, and the adversarial term.
 pub fn train_preset(name: &str) -> Option<TrainConfig> {
     let model = model_of(name)?;
-    let (steps, batch_size, lr, checkpoint_every, eval_every, log_every) = match name {
-        "tiny" => (100, 8, 1e-3, 50, 0, 10),
-        "hamer" | "hamer_resnet50" => (100_000, 32, 1e-5, 1000, 5000, 100),
-        _ => (600, 16, 3e-4, 100, 150, 10),
+    let constant = |steps, batch_size, lr, checkpoint_every, eval_every, log_every| Schedule {
+        steps,
+        batch_size,
+        lr,
+        weight_decay: 1e-4,
+        grad_clip: 1.0,
+        checkpoint_every,
+        eval_every,
+        log_every,
+        warmup_steps: 0,
+        decay: LrDecay::Constant,
+        min_lr_ratio: 0.0,
     };
-    let schedule = schedule(serde_json::json!({
-        "steps": steps, "batch_size": batch_size, "lr": lr, "weight_decay": 1e-4, "grad_clip": 1.0,
-        "checkpoint_every": checkpoint_every, "eval_every": eval_every, "log_every": log_every,
-    }));
+    let schedule = match name {
+        "tiny" => constant(100, 8, 1e-3, 50, 0, 10),
+        "hamer" | "hamer_resnet50" => constant(100_000, 32, 1e-5, 1000, 5000, 100),
+        _ => Schedule { warmup_steps: 100, decay: LrDecay::Cosine, min_lr_ratio: 0.05, ..constant(1200, 16, 1e-4, 100, 200, 10) },
+    };
     Some(TrainConfig {
         seed: 0,
         model,
@@ -128,5 +132,19 @@ mod tests {
             assert_eq!(back, cfg, "{name}");
         }
         assert!(train_preset("huge").is_none());
+    }
+
+    #[test]
+    fn cpu_presets_train_what_the_cpu_ablation_trains() {
+        let ablation: toml::Value = toml::from_str(include_str!("../../../ablate/presets/cpu.toml")).unwrap();
+        let schedule: Schedule = ablation["schedule"].clone().try_into().unwrap();
+        for (name, backbone) in [("cpu_vit", "vit"), ("cpu_resnet", "resnet")] {
+            let cfg = train_preset(name).unwrap();
+            assert_eq!(cfg.schedule, schedule, "{name}");
+            let spec: BackboneSpec = ablation[backbone].clone().try_into().unwrap();
+            assert_eq!(cfg.model.backbone, spec, "{name}");
+            assert_eq!(cfg.model.image_size, ablation["image_size"].as_integer().unwrap(), "{name}");
+            assert_eq!(cfg.model.focal_length, ablation["focal_length"].as_float().unwrap(), "{name}");
+        }
     }
 }
