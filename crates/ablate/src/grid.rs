@@ -18,7 +18,7 @@ use tch::Device;
 
 use crate::curves::{self, Curves};
 use crate::preset::Preset;
-use crate::report::{CellResult, DomainPck, GridReport, Studio3d};
+use crate::report::{CellResult, DomainPck, GridReport, PretrainResult, Studio3d};
 
 /// The four rows of the paper's Table 5.
 pub const ROWS: [(&str, Family, Scale); 4] = [
@@ -49,6 +49,13 @@ pub struct Options {
     pub device: Device,
     pub progress: bool,
     pub commit: Option<String>,
+}
+
+/// What a finished pretraining run leaves in `results.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct PretrainRecord {
+    config_hash: String,
+    result: PretrainResult,
 }
 
 /// What a finished cell leaves in `results.json`.
@@ -131,7 +138,56 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     }
     let eval_opts = EvalOptions { batch_size: 32, rescale_factor: 2.0 };
 
-    // 2. The cells.
+    // 2. Pretraining of each backbone family (2D keypoints on a separate set), cached like the cells.
+    let mut pretrained: Vec<(Family, PathBuf)> = Vec::new();
+    let mut reused_pretraining: Vec<String> = Vec::new();
+    let mut pretraining = Vec::new();
+    if let Some(pre) = &p.pretrain {
+        let pre_cfg = SynthConfig { spp: p.spp, ..SynthConfig::training(p.seed + 3000, pre.count, p.image_size) };
+        let pre_set = Arc::new(dataset(&data_root, "pretrain", &pre_cfg)?);
+        for (family, backbone, name) in [(Family::Resnet, &p.resnet, "resnet"), (Family::Vit, &p.vit, "vit")] {
+            let cfg = p.pretrain_config(backbone).expect("pretrain section present");
+            let hash = store::config_hash(&(&cfg, &pre_cfg));
+            let dir = opts.out.join("cells").join(format!("pretrain_{name}-{}", &hash[..12]));
+            let record_path = dir.join("results.json");
+            let run = RunDir::new(&dir);
+            let cached = std::fs::read_to_string(&record_path).ok().and_then(|t| serde_json::from_str::<PretrainRecord>(&t).ok()).filter(|r| r.config_hash == hash);
+            let result = match (opts.resume, cached) {
+                (true, Some(record)) if run.model().exists() => {
+                    say(format!("pretraining {name}: finished earlier, re-using {}", dir.display()));
+                    reused_pretraining.push(name.to_string());
+                    record.result
+                }
+                _ => {
+                    if !opts.resume && dir.exists() {
+                        std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+                    }
+                    let resuming = opts.resume && run.last().exists();
+                    say(format!("pretraining {name}: {} on 2D keypoints of {} samples, {} steps{}", backbone_name(backbone), pre_set.len(), cfg.schedule.steps, if resuming { " (resuming)" } else { "" }));
+                    let t0 = Instant::now();
+                    let summary = train(&cfg, &hands, pre_set.clone(), &val, &run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
+                        .with_context(|| format!("pretraining {name}"))?;
+                    let result = PretrainResult {
+                        backbone: backbone_name(backbone),
+                        samples: summary.train_samples,
+                        steps: summary.steps,
+                        wall_clock_s: t0.elapsed().as_secs_f64(),
+                        resumed_from: summary.resumed_from,
+                        first_loss: summary.first_loss,
+                        last_loss: summary.last_loss,
+                        val_pck_0_1: summary.val_curve.last().map(|v| v.1),
+                    };
+                    write_atomic(&record_path, &serde_json::to_string_pretty(&PretrainRecord { config_hash: hash, result: result.clone() })?)?;
+                    say(format!("pretraining {name}: done in {:.1} s, 2D PCK@0.1 of its heatmap head {}", result.wall_clock_s, result.val_pck_0_1.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v))));
+                    result
+                }
+            };
+            pretraining.push(result);
+            pretrained.push((family, run.model()));
+        }
+    }
+
+    // 3. The cells.
     let mut cells = Vec::new();
     let mut all_curves = Vec::new();
     let mut models = Vec::new();
@@ -145,7 +201,8 @@ pub fn run(opts: &Options) -> Result<GridReport> {
             Scale::Small => p.small_fraction,
             Scale::Large => 1.0,
         };
-        let cfg = p.train_config(backbone, fraction);
+        let mut cfg = p.train_config(backbone, fraction);
+        cfg.backbone_init = pretrained.iter().find(|(f, _)| f == family).map(|(_, path)| path.clone());
         let hash = store::config_hash(&cfg);
         let dir = opts.out.join("cells").join(format!("{}-{}", slug(row), &hash[..12]));
         let record_path = dir.join("results.json");
@@ -197,14 +254,15 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         cells.push(result);
     }
 
-    // 3. The mean-pose baseline (same mean parameters as the cells start from).
+    // 4. The mean-pose baseline (same mean parameters as the cells start from).
     let base_cfg = p.train_config(&p.resnet, 1.0);
     let baseline_model = mean_pose_model(&base_cfg, &hands, &train_set, opts.device)?;
     let (wild, studio) = score(&baseline_model, "mean pose", "none", 0.0, &tests, &eval_opts)?;
     let baseline = CellResult { row: "Mean-pose baseline".into(), backbone: "none".into(), data_fraction: 0.0, train_samples: 0, steps: 0, seed: p.seed, wall_clock_s: 0.0, resumed_from: None, wild, studio };
 
-    // 4. Reports, curves, figure sheets.
-    let report = GridReport { preset: p.name.clone(), synthetic: true, commit: opts.commit.clone(), total_wall_clock_s: t_start.elapsed().as_secs_f64(), reused_rows, baseline: Some(baseline), cells };
+    // 5. Reports, curves, figure sheets.
+    reused_rows.extend(reused_pretraining.iter().map(|n| format!("pretraining {n}")));
+    let report = GridReport { preset: p.name.clone(), synthetic: true, commit: opts.commit.clone(), total_wall_clock_s: t_start.elapsed().as_secs_f64(), reused_rows, pretraining, baseline: Some(baseline), cells };
     write_atomic(&opts.out.join("report.md"), &report.markdown())?;
     write_atomic(&opts.out.join("table.tex"), &report.latex())?;
     write_atomic(&opts.out.join("results.csv"), &report.csv())?;

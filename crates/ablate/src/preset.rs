@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use hamer::data::augment::AugmentConfig;
 use hamer::model::{BackboneSpec, Config as ModelConfig, HeadSpec};
-use hamer::train::{Schedule, TrainConfig};
+use hamer::train::{Objective, Schedule, TrainConfig};
 use heads::losses::LossWeights;
 
 /// One preset file (`crates/ablate/presets/<name>.toml`).
@@ -39,6 +39,21 @@ pub struct Preset {
     pub focal_length: f64,
     pub adversarial: bool,
     pub schedule: Schedule,
+    /// 2D keypoint pretraining of each backbone family before the cells (the stand-in
+    /// for the ViTPose / ImageNet weights the paper's backbones start from); absent:
+    /// the cells train their backbones from scratch.
+    #[serde(default)]
+    pub pretrain: Option<Pretrain>,
+}
+
+/// The pretraining stage: one run per backbone family on its own synthetic set
+/// (disjoint from the cells' training data, the same for both data scales).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pretrain {
+    /// Samples of the pretraining set (the training mixture, another seed).
+    pub count: usize,
+    pub schedule: Schedule,
 }
 
 /// Errors of presets.
@@ -64,15 +79,27 @@ impl Preset {
             other => return Err(PresetError::Unknown(other.into())),
         };
         let p: Preset = toml::from_str(&text).map_err(|e| PresetError::Parse { source_name: source.clone(), message: e.to_string() })?;
-        if !(p.small_fraction > 0.0 && p.small_fraction <= 1.0) || p.train_count == 0 || p.test_count == 0 {
+        if !(p.small_fraction > 0.0 && p.small_fraction <= 1.0) || p.train_count == 0 || p.test_count == 0 || p.pretrain.as_ref().is_some_and(|pre| pre.count == 0) {
             return Err(PresetError::Parse { source_name: source, message: "small_fraction must be in (0, 1] and the sample counts positive".into() });
         }
         Ok(p)
     }
 
+    /// The 2D keypoint pretraining config of a backbone (`None` without `[pretrain]`).
+    pub fn pretrain_config(&self, backbone: &BackboneSpec) -> Option<TrainConfig> {
+        let pre = self.pretrain.as_ref()?;
+        let mut cfg = self.train_config(backbone, 1.0);
+        cfg.objective = Objective::Keypoints2d;
+        cfg.adversarial = false;
+        cfg.schedule = pre.schedule.clone();
+        Some(cfg)
+    }
+
     /// The training config of one cell.
     pub fn train_config(&self, backbone: &BackboneSpec, data_fraction: f64) -> TrainConfig {
         TrainConfig {
+            objective: Default::default(),
+            backbone_init: None,
             seed: self.seed,
             model: ModelConfig { backbone: backbone.clone(), head: self.head.clone(), focal_length: self.focal_length, image_size: i64::from(self.image_size) },
             schedule: self.schedule.clone(),
@@ -96,6 +123,10 @@ mod tests {
             assert_eq!(p.name, name);
             for backbone in [&p.resnet, &p.vit] {
                 p.train_config(backbone, p.small_fraction).validate(name).unwrap();
+                if let Some(cfg) = p.pretrain_config(backbone) {
+                    cfg.validate(name).unwrap();
+                    assert_eq!(cfg.objective, Objective::Keypoints2d);
+                }
             }
         }
         assert!(matches!(Preset::load("huge"), Err(PresetError::Unknown(_))));

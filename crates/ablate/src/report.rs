@@ -85,9 +85,27 @@ pub struct GridReport {
     /// Rows whose finished cell was re-used from an earlier call (`--resume`).
     #[serde(default)]
     pub reused_rows: Vec<String>,
+    /// The 2D keypoint pretraining runs the cells' backbones start from (none
+    /// when the preset has no `[pretrain]` section).
+    #[serde(default)]
+    pub pretraining: Vec<PretrainResult>,
     /// The mean-pose baseline (untrained model outputting the mean parameters).
     pub baseline: Option<CellResult>,
     pub cells: Vec<CellResult>,
+}
+
+/// One backbone's 2D keypoint pretraining run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PretrainResult {
+    pub backbone: String,
+    pub samples: usize,
+    pub steps: usize,
+    pub wall_clock_s: f64,
+    pub resumed_from: Option<usize>,
+    pub first_loss: Option<f64>,
+    pub last_loss: Option<f64>,
+    /// PCK@0.1 of the heatmap head on the validation set at the end.
+    pub val_pck_0_1: Option<f64>,
 }
 
 /// Values from Table 5 of the paper that this workspace states as reference:
@@ -220,6 +238,29 @@ impl GridReport {
                 c.resumed_from.map_or(String::new(), |step| format!(" (resumed at step {step})"))
             );
         }
+        if !self.pretraining.is_empty() {
+            s.push_str(
+                "\n## Backbone pretraining\n\nEach family's backbone is first trained on the 2D keypoints of a separate synthetic set \
+                 (a heatmap head read out by soft-argmax), standing in for the ImageNet / ViTPose weights the paper starts from; \
+                 both data scales of a family start from the same weights.\n\n\
+                 | backbone | samples | steps | first loss | last loss | 2D PCK@0.1 (val) | wall-clock (s) |\n|---|---|---|---|---|---|---|\n",
+            );
+            for r in &self.pretraining {
+                let f = |v: Option<f64>| v.map_or_else(|| "–".to_owned(), |x| format!("{x:.4}"));
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | {} | {} | {:.1}{} |",
+                    r.backbone,
+                    r.samples,
+                    r.steps,
+                    f(r.first_loss),
+                    f(r.last_loss),
+                    pct(r.val_pck_0_1),
+                    r.wall_clock_s,
+                    r.resumed_from.map_or(String::new(), |step| format!(" (resumed at step {step})"))
+                );
+            }
+        }
         s.push_str("\n## The paper's Table 5, for reference\n\nNew Days, all joints, PCK (%):\n\n| row | @0.05 | @0.1 | @0.15 |\n|---|---|---|---|\n");
         for (row, v) in PAPER_NEW_DAYS_ALL {
             let _ = writeln!(s, "| {row} | {:.1} | {:.1} | {:.1} |", v[0], v[1], v[2]);
@@ -321,6 +362,7 @@ mod tests {
 
     fn grid() -> GridReport {
         GridReport {
+            pretraining: Vec::new(),
             preset: "smoke".into(),
             synthetic: true,
             commit: None,

@@ -37,6 +37,9 @@ fn smoke_grid_writes_consistent_outputs_and_resumes() {
         checked += 1;
     }
     assert!(checked >= 5 * (3 * 3 * 3 + 4), "only {checked} values checked");
+    // Both backbone families were pretrained first, and the report says so.
+    assert_eq!(report.pretraining.len(), 2);
+    assert!(md.contains("## Backbone pretraining"));
     // The small-data cells use a quarter of the training set.
     assert_eq!(report.cells[0].train_samples * 4, report.cells[1].train_samples);
     let tex = std::fs::read_to_string(out.join("table.tex")).unwrap();
@@ -44,6 +47,7 @@ fn smoke_grid_writes_consistent_outputs_and_resumes() {
 
     // Resume: all four cells are finished, so nothing is retrained.
     let log = run(&["--resume"]);
-    assert_eq!(log.matches("finished earlier").count(), 4, "{log}");
+    let earlier = |what: &str| log.lines().filter(|l| l.contains(what) && l.contains("finished earlier")).count();
+    assert_eq!((earlier("] cell "), earlier("] pretraining ")), (4, 2), "{log}");
     std::fs::remove_dir_all(&out).unwrap();
 }

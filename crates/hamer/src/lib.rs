@@ -10,3 +10,4 @@ pub mod inference;
 pub mod model;
 pub mod evaluate;
 pub mod train;
+pub mod keypoint_head;

@@ -578,19 +578,7 @@ impl Hamer {
         img: &Tensor,
         train: bool,
     ) -> Result<NetworkOutput, ModelError> {
-        self.check_input(img)?;
-        let img = img.to_device(self.device()).to_kind(Kind::Float);
-        // B x 3 x 256 x 256 -> B x 3 x 256 x 192 (the window the ViT is trained on)
-        let cut = backbone_crop_px(self.config.image_size);
-        let width = self.config.image_size - 2 * cut;
-        let x = img.narrow(3, cut, width);
-        let features = self
-            .backbone
-            .features(&x, train)
-            .map_err(|e| ModelError::Forward {
-                stage: "backbone",
-                message: e.to_string(),
-            })?;
+        let features = self.backbone_features_t(img, train)?;
         let head = self
             .head
             .forward_t(&features, train)
@@ -607,6 +595,22 @@ impl Hamer {
             backbone_features: features,
             head,
             pred_cam_t,
+        })
+    }
+
+    /// The backbone's feature map of a crop batch (`B x 3 x 256 x 256`): the
+    /// backbone sees the central 256x192 window. `train` as in
+    /// [`Hamer::forward_network_t`].
+    pub fn backbone_features_t(&self, img: &Tensor, train: bool) -> Result<Tensor, ModelError> {
+        self.check_input(img)?;
+        let img = img.to_device(self.device()).to_kind(Kind::Float);
+        // B x 3 x 256 x 256 -> B x 3 x 256 x 192 (the window the ViT is trained on)
+        let cut = backbone_crop_px(self.config.image_size);
+        let width = self.config.image_size - 2 * cut;
+        let x = img.narrow(3, cut, width);
+        self.backbone.features(&x, train).map_err(|e| ModelError::Forward {
+            stage: "backbone",
+            message: e.to_string(),
         })
     }
 

@@ -44,6 +44,7 @@ use crate::data::loader::{Batch, Loader, LoaderConfig};
 use crate::data::rng::{sample_rng, Stream};
 use crate::data::sample::{Sample, NUM_KEYPOINTS};
 use crate::evaluate::{evaluate, EvalOptions};
+use crate::keypoint_head::{keypoint_loss, KeypointHead};
 use crate::model::{self, Hamer};
 
 /// Errors of a training run.
@@ -127,11 +128,32 @@ impl Schedule {
     }
 }
 
+/// The training objective of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// HaMeR's losses on MANO parameters, 3D and 2D keypoints (and the discriminator).
+    #[default]
+    Hamer,
+    /// The backbone with a heatmap head on the 2D keypoints alone (`loss`,
+    /// `adversarial` and the MANO head are unused; the head is not trained).
+    #[serde(rename = "keypoints_2d")]
+    Keypoints2d,
+}
+
 /// Everything a training run depends on, saved inside its checkpoints.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     pub seed: u64,
+    /// What the run optimises: the HaMeR objective (default) or 2D keypoint
+    /// pretraining of the backbone ([`crate::keypoint_head`]).
+    #[serde(default)]
+    pub objective: Objective,
+    /// A checkpoint (e.g. a `keypoints_2d` run's `model.safetensors`) whose
+    /// `backbone.*` tensors initialise the backbone, as HaMeR starts from ViTPose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backbone_init: Option<PathBuf>,
     pub model: model::Config,
     pub schedule: Schedule,
     pub loss: LossWeights,
@@ -350,6 +372,40 @@ fn save_state(path: &Path, model: &Hamer, opt: &AdamW, step: usize, cfg: &TrainC
     std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
 }
 
+/// A tensor of a safetensors file as an f32 / i64 tensor on the CPU.
+fn read_tensor(st: &safetensors::SafeTensors<'_>, name: &str) -> std::result::Result<Tensor, String> {
+    let view = st.tensor(name).map_err(|e| format!("{name}: {e}"))?;
+    let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+    Ok(match view.dtype() {
+        safetensors::Dtype::F32 => Tensor::from_slice(&view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect::<Vec<_>>()).view(shape.as_slice()),
+        safetensors::Dtype::I64 => Tensor::from_slice(&view.data().chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes"))).collect::<Vec<_>>()).view(shape.as_slice()),
+        other => return Err(format!("{name}: unexpected dtype {other:?}")),
+    })
+}
+
+/// Copies the `backbone.*` tensors of the checkpoint at `path` into `model`; every
+/// backbone variable must be there with its shape.
+fn load_backbone(model: &Hamer, path: &Path) -> Result<()> {
+    let err = |message: String| TrainError::Checkpoint { path: path.to_path_buf(), message: format!("backbone_init: {message}") };
+    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+    let device = model.device();
+    tch::no_grad(|| -> Result<()> {
+        for (name, var) in model.var_store().variables() {
+            if !name.starts_with("backbone.") {
+                continue;
+            }
+            let src = read_tensor(&st, &name).map_err(err)?;
+            if src.size() != var.size() {
+                return Err(err(format!("{name}: shape {:?}, the model has {:?}", src.size(), var.size())));
+            }
+            let mut v = var.shallow_clone();
+            v.copy_(&src.to_device(device));
+        }
+        Ok(())
+    })
+}
+
 /// Loss and validation curves, carried in checkpoints so a resumed run reports the whole run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 struct Curves {
@@ -371,15 +427,7 @@ fn load_state(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainConfig
     let step: usize = meta.get("step").and_then(|s| s.parse().ok()).ok_or_else(|| err("no step in the metadata".into()))?;
     let curves: Curves = meta.get("curves").map(|s| serde_json::from_str(s).map_err(|e| err(e.to_string()))).transpose()?.unwrap_or_default();
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-    let get = |name: &str| -> Result<Tensor> {
-        let view = st.tensor(name).map_err(|e| err(format!("{name}: {e}")))?;
-        let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
-        Ok(match view.dtype() {
-            safetensors::Dtype::F32 => Tensor::from_slice(&view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect::<Vec<_>>()).view(shape.as_slice()),
-            safetensors::Dtype::I64 => Tensor::from_slice(&view.data().chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes"))).collect::<Vec<_>>()).view(shape.as_slice()),
-            other => return Err(err(format!("{name}: unexpected dtype {other:?}"))),
-        })
-    };
+    let get = |name: &str| -> Result<Tensor> { read_tensor(&st, name).map_err(err) };
     let device = model.device();
     tch::no_grad(|| -> Result<()> {
         for (name, var) in model.var_store().variables() {
@@ -406,13 +454,13 @@ fn load_state(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainConfig
 }
 
 /// The mean parameters the head starts from, derived from the training set
-/// (as HaMeR's `mano_mean_params.npz` comes from its data): identity global
-/// orientation, the model's mean finger pose, zero betas, and the camera
+/// (as HaMeR's `mano_mean_params.npz` comes from its data): the mean global
+/// orientation ([`mean_orientation`]), the model's mean finger pose, zero betas, and the camera
 /// scale that frames the median training hand the way the crops do.
 pub fn mean_params(mano: &mano::ManoModel, samples: &[Sample], indices: &[usize], rescale_factor: f32) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut pose = Vec::with_capacity(96);
-    let eye = mano::rotation::identity::<f64>();
-    pose.extend(mano::rotation::matrix_to_rot6d(&eye).map(|v| v as f32));
+    let orient = mean_orientation(samples, indices);
+    pose.extend(mano::rotation::matrix_to_rot6d(&orient).map(|v| v as f32));
     for j in 0..15 {
         let aa = [mano.hands_mean[3 * j], mano.hands_mean[3 * j + 1], mano.hands_mean[3 * j + 2]];
         pose.extend(mano::rotation::matrix_to_rot6d(&mano::rotation::axis_angle_to_matrix(aa)).map(|v| v as f32));
@@ -434,7 +482,72 @@ pub fn mean_params(mano: &mano::ManoModel, samples: &[Sample], indices: &[usize]
         .collect();
     scales.sort_by(f32::total_cmp);
     let s = scales.get(scales.len() / 2).copied().unwrap_or(0.9);
-    (pose, vec![0.0; 10], vec![s, 0.0, 0.0])
+    // The crop is centred on the keypoint box, so the camera offset puts the centre of
+    // the mean hand's keypoint box (MANO's origin is not the hand's centre) there.
+    let [tx, ty] = mean_hand_offset(mano, &orient).unwrap_or([0.0; 2]);
+    (pose, vec![0.0; 10], vec![s, tx, ty])
+}
+
+/// Minus the (x, y) centre of the keypoint box of the mean hand (mean finger pose,
+/// zero betas) turned by `orient`, in the MANO frame.
+fn mean_hand_offset(mano: &mano::ManoModel, orient: &[[f64; 3]; 3]) -> Option<[f32; 2]> {
+    let layer = mano::ManoLayer::<f64>::new(mano).ok()?;
+    let aa = mano::rotation::matrix_to_axis_angle(orient);
+    let mut out = mano::ManoOutput::new();
+    layer.forward(&mano::ManoInput::axis_angle(1, &aa, &mano.hands_mean, &[0.0; 10]), &mut out).ok()?;
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in out.keypoints.chunks_exact(3) {
+        for c in 0..2 {
+            lo[c] = lo[c].min(p[c]);
+            hi[c] = hi[c].max(p[c]);
+        }
+    }
+    let centre = [-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0];
+    centre.iter().all(|v| v.is_finite()).then(|| centre.map(|v| v as f32))
+}
+
+/// The chordal mean of the training set's global orientations (as the right hands
+/// the loader makes of them: left hands mirrored), i.e. the rotation nearest to the
+/// mean rotation matrix; the identity when no sample carries MANO labels or the mean
+/// is degenerate (orientations uniform over the sphere average to zero).
+pub fn mean_orientation(samples: &[Sample], indices: &[usize]) -> [[f64; 3]; 3] {
+    let mut sum = [[0.0f64; 3]; 3];
+    let mut n = 0usize;
+    for &i in indices {
+        let Some(m) = &samples[i].mano else { continue };
+        let mut aa = m.global_orient.map(f64::from);
+        if !samples[i].right {
+            aa[1] = -aa[1];
+            aa[2] = -aa[2];
+        }
+        let r = mano::rotation::axis_angle_to_matrix(aa);
+        for (s, row) in sum.iter_mut().zip(&r) {
+            for (a, b) in s.iter_mut().zip(row) {
+                *a += b;
+            }
+        }
+        n += 1;
+    }
+    let eye = mano::rotation::identity::<f64>();
+    if n == 0 {
+        return eye;
+    }
+    let svd = crate::eval::svd3::svd3(&sum);
+    // A mean matrix this close to zero has no meaningful nearest rotation.
+    if svd.sigma[0] < 0.05 * n as f64 {
+        return eye;
+    }
+    // Nearest rotation U diag(1, 1, det(U V^T)) V^T.
+    let (u, v) = (svd.u, svd.v);
+    let mut r = [[0.0f64; 3]; 3];
+    let det = |m: &[[f64; 3]; 3]| m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    let d = (det(&u) * det(&v)).signum();
+    for (i, row) in r.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().enumerate() {
+            *x = u[i][0] * v[j][0] + u[i][1] * v[j][1] + d * u[i][2] * v[j][2];
+        }
+    }
+    r
 }
 
 /// Xavier-uniform weights with gain 0.01 and zero biases for the head's pose, shape and
@@ -523,7 +636,9 @@ pub fn train(
         return Err(TrainError::NoData { fraction: cfg.data_fraction });
     }
     let mano_model = hands.right();
-    let mut model = if cfg.adversarial { Hamer::with_discriminator(&cfg.model, mano_model, opts.device)? } else { Hamer::new(&cfg.model, mano_model, opts.device)? };
+    let keypoints_only = cfg.objective == Objective::Keypoints2d;
+    let adversarial = cfg.adversarial && !keypoints_only;
+    let mut model = if adversarial { Hamer::with_discriminator(&cfg.model, mano_model, opts.device)? } else { Hamer::new(&cfg.model, mano_model, opts.device)? };
     let (pose, shape, cam) = mean_params(mano_model, &train, &indices, cfg.rescale_factor);
     model.head().set_mean_params(&pose, &shape, &cam)?;
     // Start the read-outs near zero so the first predictions are the mean parameters, as
@@ -531,9 +646,14 @@ pub fn train(
     // PyTorch's default init the camera's (tx, ty) deltas move the projected hand by several
     // crop widths at the start (the image offset is s * tx / 2) and the 2D term dominates.
     init_readouts_near_zero(&model);
-    // The mean-parameter buffers are constants, not parameters.
+    if let Some(path) = &cfg.backbone_init {
+        load_backbone(&model, path)?;
+    }
+    // The mean-parameter buffers are constants, not parameters; a keypoint run trains
+    // the backbone and its heatmap head only.
+    let keypoint_head = keypoints_only.then(|| KeypointHead::new(&model));
     for (name, mut t) in model.var_store().variables() {
-        if name.starts_with("mano_head.init_") {
+        if name.starts_with("mano_head.init_") || (keypoints_only && name.starts_with("mano_head.")) {
             let _ = t.requires_grad_(false);
         }
     }
@@ -594,45 +714,65 @@ pub fn train(
         debug_assert_eq!(batch.step, step);
         let bt = to_tensors(&batch, opts.device);
         opt.lr = cfg.schedule.lr_at(step);
-        // Generator step.
         opt.zero_grad();
-        set_disc_grad(false);
-        let out = model.forward_t(&bt.img, true)?;
-        let disc_out = match (cfg.adversarial, model.discriminator()) {
-            (true, Some(d)) => Some(d.forward(&out.hand_pose, &out.betas)?),
-            _ => None,
-        };
-        let preds = Predictions { keypoints_3d: &out.keypoints_3d, keypoints_2d: &out.keypoints_2d, global_orient: &out.global_orient, hand_pose: &out.hand_pose, betas: &out.betas };
-        let labels = Labels {
-            keypoints_3d: &bt.kp3d,
-            keypoints_2d: &bt.kp2d,
-            global_orient: &bt.go,
-            hand_pose: &bt.hp,
-            betas: &bt.betas,
-            has_global_orient: &bt.has_mano,
-            has_hand_pose: &bt.has_mano,
-            has_betas: &bt.has_mano,
-        };
-        let terms = hamer_loss(&preds, &labels, disc_out.as_ref(), &cfg.loss)?;
-        let loss = terms.total.double_value(&[]);
-        if !loss.is_finite() {
-            return Err(TrainError::Diverged { step, loss });
-        }
-        terms.total.backward();
-        opt.step(&is_gen, cfg.schedule.grad_clip);
-        // Discriminator step on detached predictions against prior samples.
-        let mut disc_loss = None;
-        if let (true, Some(d)) = (cfg.adversarial, model.discriminator()) {
-            opt.zero_grad();
-            set_disc_grad(true);
-            let (real_hp, real_betas) = real_poses(hands, cfg.seed, step, batch.size, opts.device);
-            let fake = d.forward(&out.hand_pose.detach(), &out.betas.detach())?;
-            let real = d.forward(&real_hp, &real_betas)?;
-            let l = adversarial_discriminator_loss(&fake, &real) * cfg.loss.adversarial;
-            disc_loss = Some(l.double_value(&[]));
+        // One update; `fields` are the loss terms of the log line.
+        let (loss, fields) = if let Some(head) = &keypoint_head {
+            let pred = head.forward_t(&model, &bt.img, true)?;
+            let l = keypoint_loss(&pred, &bt.kp2d.to_device(pred.device()));
+            let loss = l.double_value(&[]);
+            if !loss.is_finite() {
+                return Err(TrainError::Diverged { step, loss });
+            }
             l.backward();
-            opt.step(&is_disc, cfg.schedule.grad_clip);
-        }
+            opt.step(&is_gen, cfg.schedule.grad_clip);
+            (loss, serde_json::json!({"keypoints_2d": loss}))
+        } else {
+            // Generator step.
+            set_disc_grad(false);
+            let out = model.forward_t(&bt.img, true)?;
+            let disc_out = match (adversarial, model.discriminator()) {
+                (true, Some(d)) => Some(d.forward(&out.hand_pose, &out.betas)?),
+                _ => None,
+            };
+            let preds = Predictions { keypoints_3d: &out.keypoints_3d, keypoints_2d: &out.keypoints_2d, global_orient: &out.global_orient, hand_pose: &out.hand_pose, betas: &out.betas };
+            let labels = Labels {
+                keypoints_3d: &bt.kp3d,
+                keypoints_2d: &bt.kp2d,
+                global_orient: &bt.go,
+                hand_pose: &bt.hp,
+                betas: &bt.betas,
+                has_global_orient: &bt.has_mano,
+                has_hand_pose: &bt.has_mano,
+                has_betas: &bt.has_mano,
+            };
+            let terms = hamer_loss(&preds, &labels, disc_out.as_ref(), &cfg.loss)?;
+            let loss = terms.total.double_value(&[]);
+            if !loss.is_finite() {
+                return Err(TrainError::Diverged { step, loss });
+            }
+            terms.total.backward();
+            opt.step(&is_gen, cfg.schedule.grad_clip);
+            // Discriminator step on detached predictions against prior samples.
+            let mut disc_loss = None;
+            if let (true, Some(d)) = (adversarial, model.discriminator()) {
+                opt.zero_grad();
+                set_disc_grad(true);
+                let (real_hp, real_betas) = real_poses(hands, cfg.seed, step, batch.size, opts.device);
+                let fake = d.forward(&out.hand_pose.detach(), &out.betas.detach())?;
+                let real = d.forward(&real_hp, &real_betas)?;
+                let l = adversarial_discriminator_loss(&fake, &real) * cfg.loss.adversarial;
+                disc_loss = Some(l.double_value(&[]));
+                l.backward();
+                opt.step(&is_disc, cfg.schedule.grad_clip);
+            }
+            let v = |t: &Tensor| t.double_value(&[]);
+            let fields = serde_json::json!({
+                "keypoints_3d": v(&terms.keypoints_3d), "keypoints_2d": v(&terms.keypoints_2d),
+                "global_orient": v(&terms.global_orient), "hand_pose": v(&terms.hand_pose),
+                "betas": v(&terms.betas), "adversarial": v(&terms.adversarial), "discriminator": disc_loss,
+            });
+            (loss, fields)
+        };
         seen += batch.size;
         let done = step + 1;
         curves.first_loss.get_or_insert(loss);
@@ -640,23 +780,22 @@ pub fn train(
         if cfg.schedule.log_every > 0 && (done % cfg.schedule.log_every == 0 || done == end) {
             curves.loss.push((done as u64, loss));
             let rate = seen as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-            append_jsonl(
-                &run.metrics(),
-                &serde_json::json!({
-                    "step": done, "loss": loss,
-                    "keypoints_3d": terms.keypoints_3d.double_value(&[]), "keypoints_2d": terms.keypoints_2d.double_value(&[]),
-                    "global_orient": terms.global_orient.double_value(&[]), "hand_pose": terms.hand_pose.double_value(&[]),
-                    "betas": terms.betas.double_value(&[]), "adversarial": terms.adversarial.double_value(&[]),
-                    "discriminator": disc_loss, "samples_per_s": rate,
-                }),
-            )?;
+            let mut line = fields;
+            line["step"] = done.into();
+            line["loss"] = loss.into();
+            line["samples_per_s"] = rate.into();
+            append_jsonl(&run.metrics(), &line)?;
             if let Some(pb) = &bar {
                 pb.set_message(format!("loss {loss:.4} {rate:.1} samples/s"));
             }
         }
         if !val.is_empty() && ((cfg.schedule.eval_every > 0 && done % cfg.schedule.eval_every == 0) || done == steps) {
-            let r = evaluate(&model, val, &EvalOptions { batch_size: cfg.schedule.batch_size.max(8), rescale_factor: cfg.rescale_factor })?;
-            let pck = r.report.pck.all.thr_0_1.unwrap_or(f64::NAN);
+            let batch_size = cfg.schedule.batch_size.max(8);
+            let pck = match &keypoint_head {
+                Some(head) => crate::keypoint_head::pck(&model, head, val, cfg.rescale_factor, 0.1, batch_size)?,
+                None => evaluate(&model, val, &EvalOptions { batch_size, rescale_factor: cfg.rescale_factor })?.report.pck.all.thr_0_1,
+            };
+            let pck = pck.unwrap_or(f64::NAN);
             curves.val.push((done as u64, pck));
             append_jsonl(&run.metrics(), &serde_json::json!({"step": done, "val_pck_0.1": pck}))?;
         }

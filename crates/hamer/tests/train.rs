@@ -1,7 +1,9 @@
-//! The trainer end to end on a few synthetic studio samples: the loss falls,
-//! the trained model beats the mean-pose baseline on held-out samples, and a
-//! run stopped half way and resumed ends with exactly the weights of the
-//! uninterrupted run.
+//! The trainer end to end on a few synthetic studio samples: the loss falls and
+//! the model fits its (small, unaugmented) training set far better than the
+//! mean-pose baseline, a run stopped half way and resumed ends with exactly the
+//! weights of the uninterrupted run, and 2D keypoint pretraining learns and
+//! initialises a HaMeR run. Held-out figures come from the ablation
+//! (`cargo xtask ablate`, docs/results/).
 use std::sync::Arc;
 
 use hamer::data::augment::AugmentConfig;
@@ -12,10 +14,15 @@ use hamer::train::{mean_pose_model, train, LrDecay, RunDir, RunOptions, Schedule
 use heads::losses::LossWeights;
 use tch::Device;
 
+/// libtorch's random generator is global: tests that seed it must not interleave.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn config(steps: usize) -> TrainConfig {
     let mut vit = vit::vit::Config::tiny();
     vit.img_size = [128, 96];
     TrainConfig {
+        objective: Default::default(),
+        backbone_init: None,
         seed: 3,
         model: Config { backbone: BackboneSpec::Vit(vit), head: HeadSpec::Preset(HeadPreset::Tiny), focal_length: 2500.0, image_size: 128 },
         schedule: Schedule { steps, batch_size: 8, lr: 1e-3, weight_decay: 1e-4, grad_clip: 1.0, checkpoint_every: 10, eval_every: 0, log_every: 1, warmup_steps: 0, decay: LrDecay::Constant, min_lr_ratio: 0.0 },
@@ -42,46 +49,48 @@ fn weights(path: &std::path::Path) -> Vec<(String, Vec<f32>)> {
 
 #[test]
 fn loss_falls_baseline_is_beaten_and_resume_is_exact() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     tch::manual_seed(0);
     let hands = HandModels::builtin().unwrap();
     let world = World::new(SynthConfig::single(Domain::Studio, 21, 160, 128), hands).unwrap();
     let samples = world.generate(0..160).unwrap();
-    let (train_set, val) = (Arc::new(samples[..128].to_vec()), samples[128..].to_vec());
+    // Sixteen samples without augmentation: a test of fitting (gradients reach every
+    // parameter, labels and predictions agree), not of generalisation.
+    let (train_set, val) = (Arc::new(samples[..16].to_vec()), samples[128..].to_vec());
     let hands = HandModels::builtin().unwrap();
     let tmp = std::env::temp_dir().join(format!("hamer-train-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let cfg = config(40);
+    let mut cfg = config(80);
+    cfg.augment = AugmentConfig::none();
     let opts = RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None };
 
     // Uninterrupted run.
     tch::manual_seed(1);
     let full = RunDir::new(tmp.join("full"));
     let s = train(&cfg, &hands, train_set.clone(), &val, &full, &opts).unwrap();
-    assert_eq!(s.steps, 40);
+    assert_eq!(s.steps, 80);
     let losses: Vec<f64> = s.loss_curve.iter().map(|p| p.1).collect();
     let first = losses[..8].iter().sum::<f64>() / 8.0;
     let last = losses[losses.len() - 8..].iter().sum::<f64>() / 8.0;
-    assert!(last < 0.9 * first, "loss did not fall: first {first:.4}, last {last:.4}");
+    assert!(last < 0.7 * first, "loss did not fall: first {first:.4}, last {last:.4}");
 
-    // Trained model vs the mean-pose baseline on held-out samples.
+    // Trained model vs the mean-pose baseline on the samples it was trained on.
     let trained = hamer::checkpoint::load(&full.model(), None, hands.right(), Device::Cpu).unwrap();
     let eval_opts = EvalOptions { batch_size: 16, rescale_factor: 2.0 };
-    let pck = |m: &hamer::model::Hamer| evaluate(m, &val, &eval_opts).unwrap().report.pck.all.thr_0_1.unwrap();
+    let pck = |m: &hamer::model::Hamer| evaluate(m, &train_set, &eval_opts).unwrap().report.pck.all.thr_0_1.unwrap();
     let baseline = mean_pose_model(&cfg, &hands, &train_set, Device::Cpu).unwrap();
     let (p_trained, p_base) = (pck(&trained), pck(&baseline));
-    // 40 small steps are far from convergence (see the ablation for trained figures), but the
-    // model must already place keypoints better than the constant mean hand.
-    assert!(p_trained > 2.0 * p_base + 0.01, "trained PCK@0.1 {p_trained:.3} vs mean-pose {p_base:.3}");
+    assert!(p_trained > 2.0 * p_base + 0.05, "trained PCK@0.1 {p_trained:.3} vs mean-pose {p_base:.3}");
 
-    // Stopped at step 20 (a checkpoint), then resumed.
+    // Stopped at step 40 (a checkpoint), then resumed.
     tch::manual_seed(1);
     let split = RunDir::new(tmp.join("split"));
-    let half = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { stop_after: Some(20), ..opts.clone() }).unwrap();
-    assert_eq!(half.steps, 20);
+    let half = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { stop_after: Some(40), ..opts.clone() }).unwrap();
+    assert_eq!(half.steps, 40);
     assert!(!split.model().exists(), "an unfinished run must not write the final weights");
     let resumed = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { resume: true, ..opts.clone() }).unwrap();
-    assert_eq!((resumed.resumed_from, resumed.steps, resumed.steps_run), (Some(20), 40, 20));
-    assert_eq!(resumed.loss_curve.len(), 40);
+    assert_eq!((resumed.resumed_from, resumed.steps, resumed.steps_run), (Some(40), 80, 40));
+    assert_eq!(resumed.loss_curve.len(), 80);
     let (a, b) = (weights(&full.model()), weights(&split.model()));
     assert_eq!(a.len(), b.len());
     let mut max_diff = 0f32;
@@ -94,7 +103,68 @@ fn loss_falls_baseline_is_beaten_and_resume_is_exact() {
     assert!(max_diff < 1e-5, "resumed weights differ from the uninterrupted run by {max_diff}");
 
     // A different config cannot resume this run's checkpoint.
-    let err = train(&config(50), &hands, train_set, &val, &split, &RunOptions { resume: true, ..opts }).unwrap_err();
+    let err = train(&TrainConfig { augment: AugmentConfig::none(), ..config(90) }, &hands, train_set, &val, &split, &RunOptions { resume: true, ..opts }).unwrap_err();
     assert!(err.to_string().contains("different train config"), "{err}");
+    std::fs::remove_dir_all(&tmp).unwrap();
+}
+
+#[test]
+fn keypoint_pretraining_learns_and_initialises_a_hamer_run() {
+    use hamer::keypoint_head::KeypointHead;
+    use hamer::train::Objective;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let hands = HandModels::builtin().unwrap();
+    let world = World::new(SynthConfig::single(Domain::Studio, 23, 48, 128), HandModels::builtin().unwrap()).unwrap();
+    let samples = Arc::new(world.generate(0..48).unwrap());
+    let tmp = std::env::temp_dir().join(format!("hamer-pretrain-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let opts = RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None };
+
+    // Soft-argmax keypoints lie in the backbone's window of the crop (x in [-3/8, 3/8]).
+    tch::manual_seed(0);
+    let model = hamer::model::Hamer::new(&config(1).model, hands.right(), Device::Cpu).unwrap();
+    let head = KeypointHead::new(&model);
+    let kp = head.forward_t(&model, &tch::Tensor::randn([2, 3, 128, 128], (tch::Kind::Float, Device::Cpu)), false).unwrap();
+    assert_eq!(kp.size(), [2, 21, 2]);
+    let (x, y) = (kp.select(2, 0), kp.select(2, 1));
+    assert!(x.min().double_value(&[]) > -0.375 && x.max().double_value(&[]) < 0.375, "{x}");
+    assert!(y.min().double_value(&[]) > -0.5 && y.max().double_value(&[]) < 0.5, "{y}");
+
+    // The keypoint objective fits a small set.
+    let mut pre = config(40);
+    pre.objective = Objective::Keypoints2d;
+    pre.augment = AugmentConfig::none();
+    tch::manual_seed(1);
+    let run = RunDir::new(tmp.join("pre"));
+    let s = train(&pre, &hands, samples.clone(), &samples[..8], &run, &opts).unwrap();
+    let losses: Vec<f64> = s.loss_curve.iter().map(|p| p.1).collect();
+    let first = losses[..8].iter().sum::<f64>() / 8.0;
+    let last = losses[losses.len() - 8..].iter().sum::<f64>() / 8.0;
+    assert!(last < 0.8 * first, "keypoint loss did not fall: first {first:.4}, last {last:.4}");
+    let pre_weights = weights(&run.model());
+    assert!(pre_weights.iter().any(|(k, _)| k.starts_with("keypoint_head.")));
+
+    // A HaMeR run starts from those backbone weights (a vanishing learning rate keeps them).
+    let mut fine = config(1);
+    fine.backbone_init = Some(run.model());
+    fine.schedule.lr = 1e-20;
+    let run2 = RunDir::new(tmp.join("fine"));
+    train(&fine, &hands, samples.clone(), &[], &run2, &opts).unwrap();
+    let fine_weights = weights(&run2.model());
+    let backbone: Vec<_> = pre_weights.iter().filter(|(k, _)| k.starts_with("backbone.")).collect();
+    assert!(!backbone.is_empty());
+    for (k, v) in backbone {
+        let (_, w) = fine_weights.iter().find(|(kk, _)| kk == k).unwrap_or_else(|| panic!("{k} missing"));
+        let diff = v.iter().zip(w).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(diff < 1e-6, "{k} differs by {diff}");
+    }
+
+    // A checkpoint without the backbone is refused with the key named.
+    let bad = tmp.join("bad.safetensors");
+    let t = tch::Tensor::zeros([2], (tch::Kind::Float, Device::Cpu));
+    tch::Tensor::write_safetensors(&[("mano_head.x", t)], &bad).unwrap();
+    fine.backbone_init = Some(bad);
+    let err = train(&fine, &hands, samples, &[], &RunDir::new(tmp.join("bad")), &opts).unwrap_err().to_string();
+    assert!(err.contains("backbone_init") && err.contains("backbone."), "{err}");
     std::fs::remove_dir_all(&tmp).unwrap();
 }

@@ -13,9 +13,11 @@
 //! HaMeR is evaluated in the wild on HInt's three sources and in the studio on
 //! FreiHAND. The world has one domain standing in for each, with different
 //! camera, background and occlusion statistics ([`DomainSpec`]):
-//! - `studio` (FreiHAND-like): plain or gradient backdrop, no occluders, any
-//!   hand orientation, mid-range camera; full 3D ground truth.
-//! - `third_person` (HInt New Days-like): cluttered backdrop, some objects
+//! - `studio` (FreiHAND-like): plain or gradient backdrop, no occluders, a hand
+//!   turned as on an arm seen from the front (fingers mostly towards the top of
+//!   the frame, any roll: [`Orientation::Upright`]), mid-range camera; full 3D
+//!   ground truth.
+//! - `third_person` (HInt New Days-like): upright hands as in `studio`, cluttered backdrop, some objects
 //!   between camera and hand, a second hand sometimes, farther hands rendered
 //!   at reduced resolution and upsampled (the blur of small hands).
 //! - `egocentric` (HInt VISOR-like): the camera behind the wrist looking along
@@ -109,7 +111,7 @@ impl Domain {
                 grasp_prob: 0.15,
                 held_object_prob: 0.0,
                 second_hand_prob: 0.0,
-                egocentric_view: false,
+                orientation: Orientation::Upright,
                 light_gain: (0.8, 1.3),
                 noise_sigma: (0.0, 2.0),
                 has_3d: true,
@@ -124,7 +126,7 @@ impl Domain {
                 grasp_prob: 0.35,
                 held_object_prob: 0.2,
                 second_hand_prob: 0.3,
-                egocentric_view: false,
+                orientation: Orientation::Upright,
                 light_gain: (0.5, 1.4),
                 noise_sigma: (1.0, 6.0),
                 has_3d: false,
@@ -139,7 +141,7 @@ impl Domain {
                 grasp_prob: 0.7,
                 held_object_prob: 0.75,
                 second_hand_prob: 0.25,
-                egocentric_view: true,
+                orientation: Orientation::Egocentric,
                 light_gain: (0.6, 1.2),
                 noise_sigma: (1.0, 5.0),
                 has_3d: false,
@@ -154,7 +156,7 @@ impl Domain {
                 grasp_prob: 0.5,
                 held_object_prob: 0.4,
                 second_hand_prob: 0.35,
-                egocentric_view: true,
+                orientation: Orientation::Egocentric,
                 light_gain: (0.35, 0.9),
                 noise_sigma: (3.0, 9.0),
                 has_3d: false,
@@ -184,14 +186,26 @@ pub struct DomainSpec {
     pub held_object_prob: f32,
     /// Probability of a second (other-side) hand near the first.
     pub second_hand_prob: f32,
-    /// Camera behind the wrist looking along the forearm.
-    pub egocentric_view: bool,
+    /// How the hand is turned towards the camera.
+    pub orientation: Orientation,
     /// Scale of the light intensity.
     pub light_gain: (f32, f32),
     /// Gaussian pixel noise (0..255 units).
     pub noise_sigma: (f32, f32),
     /// Samples carry 3D labels.
     pub has_3d: bool,
+}
+
+/// The distribution of a hand's orientation in the camera frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Orientation {
+    /// Uniform over all rotations.
+    Sphere,
+    /// A hand on an arm seen from the front: fingers mostly towards the top of
+    /// the frame ([`upright_rotation`]), any roll about the pointing direction.
+    Upright,
+    /// The camera behind the wrist looking along the forearm.
+    Egocentric,
 }
 
 /// A share of a mixture.
@@ -424,6 +438,24 @@ fn egocentric_rotation(d: Vec3, n: Vec3, rng: &mut StdRng) -> Mat3 {
     Mat3::from_axis_angle(target_d, roll) * m_dst * m_src.transpose()
 }
 
+/// A rotation that takes the hand's pointing direction `d` and palm normal `n`
+/// (model frame) to a hand seen from the front: the pointing direction is at an
+/// in-plane angle ~ N(0, 45 deg) (clamped to +-140 deg) from the top of the frame and
+/// tilted +-50 deg out of the image plane; the roll about it is uniform, so palm,
+/// back and side views are equally likely.
+fn upright_rotation(d: Vec3, n: Vec3, rng: &mut StdRng) -> Mat3 {
+    let inplane = (0.8f32 * rng.sample::<f32, _>(StandardNormal)).clamp(-2.45, 2.45);
+    let tilt = rng.random_range(-0.87..0.87f32);
+    let roll = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    // Camera axes: x right, y down, z into the scene.
+    let target_d = Vec3::new(inplane.sin() * tilt.cos(), -inplane.cos() * tilt.cos(), tilt.sin());
+    let toward_camera = Vec3::NEG_Z;
+    let target_n = (toward_camera - target_d * target_d.dot(toward_camera)).normalize();
+    let m_src = Mat3::from_cols(d, n, d.cross(n));
+    let m_dst = Mat3::from_cols(target_d, target_n, target_d.cross(target_n));
+    Mat3::from_axis_angle(target_d, roll) * m_dst * m_src.transpose()
+}
+
 /// Hand pointing direction (wrist to middle knuckle) and palm normal in the model frame.
 fn hand_axes(keypoints: &[[f32; 3]; NUM_KEYPOINTS], right: bool) -> (Vec3, Vec3) {
     let p = |k: usize| Vec3::from(keypoints[k]);
@@ -542,11 +574,11 @@ impl World {
         let right = scene_rng.random_bool(0.5);
         let grasp = pose_rng.random_bool(f64::from(spec.grasp_prob));
         let mut hand = pose_hand(&self.hands, right, grasp, &mut pose_rng, |kp, rng| {
-            if spec.egocentric_view {
-                let (d, n) = hand_axes(kp, right);
-                egocentric_rotation(d, n, rng)
-            } else {
-                random_rotation(rng)
+            let (d, n) = hand_axes(kp, right);
+            match spec.orientation {
+                Orientation::Sphere => random_rotation(rng),
+                Orientation::Upright => upright_rotation(d, n, rng),
+                Orientation::Egocentric => egocentric_rotation(d, n, rng),
             }
         })?;
 

@@ -20,7 +20,7 @@ pub mod inputs;
 mod kdtree;
 pub mod metrics;
 pub mod report;
-mod svd3;
+pub(crate) mod svd3;
 
 /// Errors of the metric computations and of their JSON inputs.
 #[derive(Debug, thiserror::Error)]
