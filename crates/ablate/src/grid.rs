@@ -76,7 +76,7 @@ fn say(msg: impl AsRef<str>) {
 
 /// Generates (or re-uses) one synthetic dataset under `root`.
 fn dataset(root: &Path, name: &str, cfg: &SynthConfig) -> Result<Vec<Sample>> {
-    let hash = store::config_hash(cfg);
+    let hash = store::config_hash(cfg)?;
     let dir = root.join(format!("{name}-{}", &hash[..12]));
     let made = store::generate_or_reuse(&dir, cfg, HandModels::builtin()?)?;
     let n = made.index.count;
@@ -147,7 +147,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         let pre_set = Arc::new(dataset(&data_root, "pretrain", &pre_cfg)?);
         for (family, backbone, name) in [(Family::Resnet, &p.resnet, "resnet"), (Family::Vit, &p.vit, "vit")] {
             let cfg = p.pretrain_config(backbone).expect("pretrain section present");
-            let hash = store::config_hash(&(&cfg, &pre_cfg));
+            let hash = store::config_hash(&(&cfg, &pre_cfg))?;
             let dir = opts.out.join("cells").join(format!("pretrain_{name}-{}", &hash[..12]));
             let record_path = dir.join("results.json");
             let run = RunDir::new(&dir);
@@ -203,7 +203,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         };
         let mut cfg = p.train_config(backbone, fraction);
         cfg.backbone_init = pretrained.iter().find(|(f, _)| f == family).map(|(_, path)| path.clone());
-        let hash = store::config_hash(&cfg);
+        let hash = store::config_hash(&cfg)?;
         let dir = opts.out.join("cells").join(format!("{}-{}", slug(row), &hash[..12]));
         let record_path = dir.join("results.json");
         let run = RunDir::new(&dir);

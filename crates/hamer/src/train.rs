@@ -199,8 +199,9 @@ impl TrainConfig {
         Ok(())
     }
 
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("train configs serialise to TOML")
+    /// The config as TOML; an error only for paths that are not UTF-8 (`backbone_init`).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| TrainError::Config { source_name: "train config".into(), message: format!("cannot be written as TOML: {e}") })
     }
 }
 
@@ -630,7 +631,8 @@ pub fn train(
     opts: &RunOptions,
 ) -> Result<TrainSummary> {
     cfg.validate("train config")?;
-    std::fs::create_dir_all(&run.dir).map_err(io_err(&run.dir))?;
+    // Everything that can fail on the config itself fails before the run folder exists.
+    let config_text = cfg.to_toml()?;
     let indices = Arc::new(crate::data::store::subset_indices(train.len(), cfg.data_fraction, cfg.seed));
     if indices.is_empty() {
         return Err(TrainError::NoData { fraction: cfg.data_fraction });
@@ -671,8 +673,10 @@ pub fn train(
         // A fresh run: a previous run's log would mix with this one.
         let _ = std::fs::remove_file(run.metrics());
     }
+    // The run folder appears once the model, its initialisation and any resume state are in place.
+    std::fs::create_dir_all(&run.dir).map_err(io_err(&run.dir))?;
     let tmp = run.config().with_extension("toml.tmp");
-    std::fs::write(&tmp, cfg.to_toml()).map_err(io_err(&tmp))?;
+    std::fs::write(&tmp, config_text).map_err(io_err(&tmp))?;
     std::fs::rename(&tmp, run.config()).map_err(io_err(&run.config()))?;
 
     let steps = cfg.schedule.steps;

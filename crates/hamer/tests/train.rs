@@ -164,7 +164,17 @@ fn keypoint_pretraining_learns_and_initialises_a_hamer_run() {
     let t = tch::Tensor::zeros([2], (tch::Kind::Float, Device::Cpu));
     tch::Tensor::write_safetensors(&[("mano_head.x", t)], &bad).unwrap();
     fine.backbone_init = Some(bad);
-    let err = train(&fine, &hands, samples, &[], &RunDir::new(tmp.join("bad")), &opts).unwrap_err().to_string();
+    let err = train(&fine, &hands, samples.clone(), &[], &RunDir::new(tmp.join("bad")), &opts).unwrap_err().to_string();
     assert!(err.contains("backbone_init") && err.contains("backbone."), "{err}");
+    assert!(!tmp.join("bad").exists(), "a refused run must leave no folder");
+    #[cfg(unix)]
+    {
+        // A path that cannot be recorded in config.toml is an error, not a panic.
+        use std::os::unix::ffi::OsStrExt;
+        fine.backbone_init = Some(std::path::PathBuf::from(std::ffi::OsStr::from_bytes(b"/tmp/init-\xff.safetensors")));
+        let err = train(&fine, &hands, samples.clone(), &[], &RunDir::new(tmp.join("utf8")), &opts).unwrap_err().to_string();
+        assert!(err.contains("TOML"), "{err}");
+        assert!(!tmp.join("utf8").exists());
+    }
     std::fs::remove_dir_all(&tmp).unwrap();
 }

@@ -133,7 +133,7 @@ mod tests {
         for name in TRAIN_PRESETS {
             let cfg = train_preset(name).unwrap();
             cfg.validate(name).unwrap();
-            let back = TrainConfig::from_toml_str(&cfg.to_toml(), name).unwrap();
+            let back = TrainConfig::from_toml_str(&cfg.to_toml().unwrap(), name).unwrap();
             assert_eq!(back, cfg, "{name}");
         }
         assert!(train_preset("huge").is_none());

@@ -83,7 +83,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     cfg.spp = args.spp;
     cfg.validate()
         .context("checking the synthetic configuration")?;
-    let hash = store::config_hash(&cfg);
+    let hash = store::config_hash(&cfg)?;
     let made = store::generate_or_reuse(&args.out, &cfg, HandModels::builtin()?)
         .with_context(|| format!("generating the dataset in {}", args.out.display()))?;
     let n = made.index.count;

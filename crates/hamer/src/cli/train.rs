@@ -88,7 +88,7 @@ pub fn printed_config(name: &str) -> anyhow::Result<String> {
     Ok(format!(
         "# hamer train config (preset `{name}`); edit it and pass it with --config FILE.\n\
          # Every field is required; unknown fields are rejected.\n{}",
-        cfg.to_toml()
+        cfg.to_toml()?
     ))
 }
 

@@ -44,6 +44,9 @@ pub enum StoreError {
     NotADataset { path: PathBuf, message: String },
     #[error("synthetic world: {0}")]
     Synth(#[from] super::synth::SynthError),
+    /// A configuration that cannot be written as JSON (e.g. a path that is not UTF-8).
+    #[error("configuration cannot be recorded: {message}")]
+    Config { message: String },
 }
 
 type Result<T> = std::result::Result<T, StoreError>;
@@ -74,10 +77,10 @@ pub struct Index {
 
 /// SHA-256 (hex) of a configuration's JSON. `serde_json` writes struct fields
 /// in declaration order and maps in key order, so equal configurations hash equally.
-pub fn config_hash<T: Serialize>(config: &T) -> String {
-    let json = serde_json::to_vec(config).expect("configurations serialise to JSON");
+pub fn config_hash<T: Serialize>(config: &T) -> Result<String> {
+    let json = serde_json::to_vec(config).map_err(|e| StoreError::Config { message: e.to_string() })?;
     let digest = Sha256::digest(&json);
-    digest.iter().map(|b| format!("{b:02x}")).collect()
+    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
@@ -152,7 +155,7 @@ pub struct Generated {
 /// inside each shard) and written through [`write_dataset`], so an interrupted run
 /// leaves no complete-looking folder.
 pub fn generate_or_reuse(dir: &Path, config: &super::synth::SynthConfig, hands: super::synth::HandModels) -> Result<Generated> {
-    let hash = config_hash(config);
+    let hash = config_hash(config)?;
     if let Some(index) = find_existing(dir, &hash)? {
         return Ok(Generated { index, reused: true, seconds: 0.0 });
     }
@@ -170,7 +173,7 @@ pub fn generate_or_reuse(dir: &Path, config: &super::synth::SynthConfig, hands: 
         let range = k * SHARD_SIZE..((k + 1) * SHARD_SIZE).min(count);
         world.generate(range).map_err(|e| StoreError::Sample { index: k * SHARD_SIZE, message: e.to_string() })
     });
-    let value = serde_json::to_value(config).expect("synthetic configs serialise to JSON");
+    let value = serde_json::to_value(config).map_err(|e| StoreError::Config { message: e.to_string() })?;
     let index = write_dataset(dir, &value, &hash, &domains, config.store_vertices, shards)?;
     Ok(Generated { index, reused: false, seconds: t0.elapsed().as_secs_f64() })
 }
@@ -419,12 +422,26 @@ mod tests {
         }
     }
 
+    #[cfg(unix)]
+    #[test]
+    fn a_config_with_a_non_utf8_path_is_an_error_not_a_panic() {
+        use std::os::unix::ffi::OsStrExt;
+        let mut cfg = crate::data::synth::SynthConfig::single(crate::data::synth::Domain::Studio, 0, 4, 64);
+        cfg.photo_dir = Some(std::path::PathBuf::from(std::ffi::OsStr::from_bytes(b"/tmp/photos-\xff")));
+        let err = config_hash(&cfg).unwrap_err();
+        assert!(matches!(err, StoreError::Config { .. }), "{err}");
+        let dir = std::env::temp_dir().join(format!("hamer-store-utf8-test-{}", std::process::id()));
+        let err = generate_or_reuse(&dir, &cfg, crate::data::synth::HandModels::builtin().unwrap()).unwrap_err();
+        assert!(err.to_string().contains("cannot be recorded"), "{err}");
+        assert!(!dir.exists(), "nothing may be written");
+    }
+
     #[test]
     fn round_trip_through_shards_and_reuse_by_hash() {
         let dir = std::env::temp_dir().join(format!("hamer-store-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let config = serde_json::json!({"seed": 3, "count": 5});
-        let hash = config_hash(&config);
+        let hash = config_hash(&config).unwrap();
         let domains = vec!["studio".to_string(), "egocentric".to_string()];
         let all: Vec<Sample> = (0..5).map(|i| sample(i, i != 2)).collect();
         let shards = vec![Ok(all[..3].to_vec()), Ok(all[3..].to_vec())];
@@ -434,7 +451,7 @@ mod tests {
         let back = read_all(&dir, &index).unwrap();
         assert_eq!(back, all);
         assert_eq!(find_existing(&dir, &hash).unwrap(), Some(index));
-        assert_eq!(find_existing(&dir, &config_hash(&serde_json::json!({"seed": 4}))).unwrap(), None);
+        assert_eq!(find_existing(&dir, &config_hash(&serde_json::json!({"seed": 4})).unwrap()).unwrap(), None);
         // A missing shard makes the dataset incomplete.
         std::fs::remove_file(dir.join("shard_00001.safetensors")).unwrap();
         assert_eq!(find_existing(&dir, &hash).unwrap(), None);
