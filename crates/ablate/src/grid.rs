@@ -51,19 +51,59 @@ pub struct Options {
     pub commit: Option<String>,
 }
 
-/// What a finished pretraining run leaves in `results.json`.
+/// What a finished stage (pretraining run or cell) leaves in its `results.json`:
+/// the hash of the configuration it ran and what it reports.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-struct PretrainRecord {
+struct Record<T> {
     config_hash: String,
+    #[serde(flatten)]
+    body: T,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct PretrainBody {
     result: PretrainResult,
 }
 
-/// What a finished cell leaves in `results.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-struct CellRecord {
-    config_hash: String,
+struct CellBody {
     result: CellResult,
     curves: Curves,
+}
+
+/// A stage's run folder, `OUT/cells/<name>-<hash prefix>`.
+struct Stage<T> {
+    dir: PathBuf,
+    run: RunDir,
+    record_path: PathBuf,
+    /// The record of a finished run of this configuration, when `--resume` may re-use it.
+    finished: Option<T>,
+    /// `--resume` and a resume checkpoint is there.
+    resuming: bool,
+}
+
+impl<T: serde::de::DeserializeOwned + Serialize> Stage<T> {
+    /// Looks up the stage's folder; without `--resume` an earlier run there is cleared.
+    fn open(opts: &Options, name: &str, hash: &str) -> Result<Self> {
+        let dir = opts.out.join("cells").join(format!("{name}-{}", &hash[..12]));
+        let record_path = dir.join("results.json");
+        let run = RunDir::new(&dir);
+        let finished = if opts.resume {
+            std::fs::read_to_string(&record_path).ok().and_then(|t| serde_json::from_str::<Record<T>>(&t).ok()).filter(|r| r.config_hash == hash).map(|r| r.body)
+        } else {
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
+            }
+            None
+        };
+        let resuming = opts.resume && run.last().exists();
+        Ok(Self { dir, run, record_path, finished, resuming })
+    }
+
+    /// Records a finished run of the configuration `hash`.
+    fn finish(&self, hash: String, body: T) -> Result<()> {
+        write_atomic(&self.record_path, &serde_json::to_string_pretty(&Record { config_hash: hash, body })?)
+    }
 }
 
 fn slug(row: &str) -> String {
@@ -148,24 +188,17 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         for (family, backbone, name) in [(Family::Resnet, &p.resnet, "resnet"), (Family::Vit, &p.vit, "vit")] {
             let cfg = p.pretrain_config(backbone).expect("pretrain section present");
             let hash = store::config_hash(&(&cfg, &pre_cfg))?;
-            let dir = opts.out.join("cells").join(format!("pretrain_{name}-{}", &hash[..12]));
-            let record_path = dir.join("results.json");
-            let run = RunDir::new(&dir);
-            let cached = std::fs::read_to_string(&record_path).ok().and_then(|t| serde_json::from_str::<PretrainRecord>(&t).ok()).filter(|r| r.config_hash == hash);
-            let result = match (opts.resume, cached) {
-                (true, Some(record)) if run.model().exists() => {
-                    say(format!("pretraining {name}: finished earlier, re-using {}", dir.display()));
+            let stage = Stage::<PretrainBody>::open(opts, &format!("pretrain_{name}"), &hash)?;
+            let result = match &stage.finished {
+                Some(body) if stage.run.model().exists() => {
+                    say(format!("pretraining {name}: finished earlier, re-using {}", stage.dir.display()));
                     reused_pretraining.push(name.to_string());
-                    record.result
+                    body.result.clone()
                 }
                 _ => {
-                    if !opts.resume && dir.exists() {
-                        std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
-                    }
-                    let resuming = opts.resume && run.last().exists();
-                    say(format!("pretraining {name}: {} on 2D keypoints of {} samples, {} steps{}", backbone_name(backbone), pre_set.len(), cfg.schedule.steps, if resuming { " (resuming)" } else { "" }));
+                    say(format!("pretraining {name}: {} on 2D keypoints of {} samples, {} steps{}", backbone_name(backbone), pre_set.len(), cfg.schedule.steps, if stage.resuming { " (resuming)" } else { "" }));
                     let t0 = Instant::now();
-                    let summary = train(&cfg, &hands, pre_set.clone(), &val, &run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
+                    let summary = train(&cfg, &hands, pre_set.clone(), &val, &stage.run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
                         .with_context(|| format!("pretraining {name}"))?;
                     let result = PretrainResult {
                         backbone: backbone_name(backbone),
@@ -177,13 +210,13 @@ pub fn run(opts: &Options) -> Result<GridReport> {
                         last_loss: summary.last_loss,
                         val_pck_0_1: summary.val_curve.last().map(|v| v.1),
                     };
-                    write_atomic(&record_path, &serde_json::to_string_pretty(&PretrainRecord { config_hash: hash, result: result.clone() })?)?;
+                    stage.finish(hash, PretrainBody { result: result.clone() })?;
                     say(format!("pretraining {name}: done in {:.1} s, 2D PCK@0.1 of its heatmap head {}", result.wall_clock_s, result.val_pck_0_1.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v))));
                     result
                 }
             };
             pretraining.push(result);
-            pretrained.push((family, run.model()));
+            pretrained.push((family, stage.run.model()));
         }
     }
 
@@ -204,22 +237,16 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         let mut cfg = p.train_config(backbone, fraction);
         cfg.backbone_init = pretrained.iter().find(|(f, _)| f == family).map(|(_, path)| path.clone());
         let hash = store::config_hash(&cfg)?;
-        let dir = opts.out.join("cells").join(format!("{}-{}", slug(row), &hash[..12]));
-        let record_path = dir.join("results.json");
-        let run = RunDir::new(&dir);
-        let cached = std::fs::read_to_string(&record_path).ok().and_then(|t| serde_json::from_str::<CellRecord>(&t).ok()).filter(|r| r.config_hash == hash);
-        if let (true, Some(record)) = (opts.resume, cached) {
-            say(format!("cell {}/4 {row}: finished earlier, re-using {}", k + 1, dir.display()));
+        let stage = Stage::<CellBody>::open(opts, &slug(row), &hash)?;
+        let run = &stage.run;
+        if let Some(body) = stage.finished {
+            say(format!("cell {}/4 {row}: finished earlier, re-using {}", k + 1, stage.dir.display()));
             reused_rows.push(row.to_string());
             models.push(hamer::checkpoint::load(&run.model(), None, hands.right(), opts.device)?);
-            all_curves.push(record.curves);
-            cells.push(record.result);
+            all_curves.push(body.curves);
+            cells.push(body.result);
             continue;
         }
-        if !opts.resume && dir.exists() {
-            std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
-        }
-        let resuming = opts.resume && run.last().exists();
         say(format!(
             "cell {}/4 {row}: {} on {:.0} % of {} samples, {} steps{}",
             k + 1,
@@ -227,10 +254,10 @@ pub fn run(opts: &Options) -> Result<GridReport> {
             100.0 * fraction,
             train_set.len(),
             cfg.schedule.steps,
-            if resuming { " (resuming)" } else { "" }
+            if stage.resuming { " (resuming)" } else { "" }
         ));
         let t0 = Instant::now();
-        let summary: TrainSummary = train(&cfg, &hands, train_set.clone(), &val, &run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
+        let summary: TrainSummary = train(&cfg, &hands, train_set.clone(), &val, run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
             .with_context(|| format!("training cell {row}"))?;
         let model = hamer::checkpoint::load(&run.model(), None, hands.right(), opts.device)?;
         let (wild, studio) = score(&model, row, &backbone_name(backbone), fraction, &tests, &eval_opts)?;
@@ -247,7 +274,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
             studio,
         };
         let curves = Curves { label: row.to_string(), loss: summary.loss_curve.clone(), val_pck: summary.val_curve.clone() };
-        write_atomic(&record_path, &serde_json::to_string_pretty(&CellRecord { config_hash: hash, result: result.clone(), curves: curves.clone() })?)?;
+        stage.finish(hash, CellBody { result: result.clone(), curves: curves.clone() })?;
         say(format!("cell {}/4 {row}: done in {:.1} s, {:.1} samples/s", k + 1, result.wall_clock_s, summary.samples_per_s));
         models.push(model);
         all_curves.push(curves);

@@ -9,11 +9,13 @@
 //! is fixed), so they are placed at the ground-truth root: FreiHAND's
 //! "unaligned" errors become root-aligned errors, and the Procrustes-aligned
 //! ones (PA-MPJPE, PA-MPVPE, aligned F-scores) are as the paper reports them.
+use std::borrow::Borrow;
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
 
-use crate::data::augment::{make_crop, Perturbation};
+use crate::data::augment::{make_crop, Perturbation, TrainCrop};
 use crate::data::sample::{Sample, NUM_KEYPOINTS, NUM_VERTICES};
 use crate::eval::inputs::{MetricInputs, Role};
 use crate::eval::metrics::PointSets;
@@ -60,23 +62,13 @@ pub fn predict(model: &Hamer, samples: &[Sample], opts: &EvalOptions) -> Result<
     let size = model.config().image_size as usize;
     let mut out = Vec::with_capacity(samples.len());
     for chunk in samples.chunks(opts.batch_size.max(1)) {
-        let crops: Vec<_> = chunk.par_iter().map(|s| make_crop(s, opts.rescale_factor, size, &Perturbation::IDENTITY)).collect();
-        let n = crops.len() as i64;
-        let pixels: Vec<f32> = crops.iter().flat_map(|c| c.pixels.iter().copied()).collect();
-        let img = Tensor::from_slice(&pixels).view([n, 3, size as i64, size as i64]);
+        let (crops, img) = crop_batch(chunk, opts.rescale_factor, size);
         let o = model.forward(&img)?;
         let kp2 = Vec::<f32>::try_from(o.keypoints_2d.to_device(tch::Device::Cpu).to_kind(Kind::Float).flatten(0, -1)).expect("float tensor");
         let kp3 = Vec::<f32>::try_from(o.keypoints_3d.to_device(tch::Device::Cpu).to_kind(Kind::Float).flatten(0, -1)).expect("float tensor");
         let verts = Vec::<f32>::try_from(o.vertices.to_device(tch::Device::Cpu).to_kind(Kind::Float).flatten(0, -1)).expect("float tensor");
         for (b, (s, c)) in chunk.iter().zip(&crops).enumerate() {
-            let w = s.image.width() as f32;
-            let unmirror = |x: f32| if c.mirrored { w - x } else { x };
-            let keypoints_2d = (0..NUM_KEYPOINTS)
-                .map(|k| {
-                    let i = (b * NUM_KEYPOINTS + k) * 2;
-                    [unmirror(c.center[0] + kp2[i] * c.side), c.center[1] + kp2[i + 1] * c.side]
-                })
-                .collect();
+            let keypoints_2d = crop_to_image(s, c, &kp2[b * NUM_KEYPOINTS * 2..(b + 1) * NUM_KEYPOINTS * 2]);
             let sx = if c.mirrored { -1.0 } else { 1.0 };
             let p3 = |v: &[f32], i: usize| [sx * v[3 * i], v[3 * i + 1], v[3 * i + 2]];
             let root = p3(&kp3, b * NUM_KEYPOINTS);
@@ -90,6 +82,46 @@ pub fn predict(model: &Hamer, samples: &[Sample], opts: &EvalOptions) -> Result<
     Ok(out)
 }
 
+/// The unaugmented crops of `samples` (left hands mirrored) and their `B x 3 x S x S` batch.
+pub(crate) fn crop_batch<S: Borrow<Sample> + Sync>(samples: &[S], rescale_factor: f32, size: usize) -> (Vec<TrainCrop>, Tensor) {
+    let crops: Vec<TrainCrop> = samples.par_iter().map(|s| make_crop(s.borrow(), rescale_factor, size, &Perturbation::IDENTITY)).collect();
+    let pixels: Vec<f32> = crops.iter().flat_map(|c| c.pixels.iter().copied()).collect();
+    let img = Tensor::from_slice(&pixels).view([crops.len() as i64, 3, size as i64, size as i64]);
+    (crops, img)
+}
+
+/// Keypoints `xy` (normalised crop coordinates, x0 y0 x1 y1 ...) of `crop` in the pixels
+/// of the original image of `sample` (mirrored back for mirrored crops).
+pub(crate) fn crop_to_image(sample: &Sample, crop: &TrainCrop, xy: &[f32]) -> Vec<[f32; 2]> {
+    let w = sample.image.width() as f32;
+    let unmirror = |x: f32| if crop.mirrored { w - x } else { x };
+    xy.chunks_exact(2).map(|p| [unmirror(crop.center[0] + p[0] * crop.side), crop.center[1] + p[1] * crop.side]).collect()
+}
+
+/// The 2D metric inputs (keypoints, box sizes, valid and occluded flags) of `samples`
+/// and of predicted keypoints in image pixels, one list per sample.
+fn inputs_2d<'a>(samples: &[Sample], keypoints_2d: impl Iterator<Item = &'a [[f32; 2]]>) -> Result<(MetricInputs, MetricInputs), EvalError> {
+    let f64s2 = |v: &[[f32; 2]]| v.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect::<Vec<_>>();
+    let mut gt = MetricInputs { role: Role::Gt, keypoints_3d: None, vertices: None, keypoints_2d: None, box_size: None, valid: None, occluded: None };
+    let mut pred = MetricInputs { role: Role::Pred, keypoints_3d: None, vertices: None, keypoints_2d: None, box_size: None, valid: None, occluded: None };
+    gt.keypoints_2d = Some(sets(samples.iter().flat_map(|s| f64s2(&s.keypoints_2d)).collect(), NUM_KEYPOINTS)?);
+    pred.keypoints_2d = Some(sets(keypoints_2d.flat_map(f64s2).collect(), NUM_KEYPOINTS)?);
+    gt.box_size = Some(samples.iter().map(|s| f64::from(s.box_center_size().1)).collect());
+    gt.valid = Some(samples.iter().flat_map(|s| s.valid).collect());
+    gt.occluded = Some(samples.iter().flat_map(|s| s.occluded).collect());
+    Ok((gt, pred))
+}
+
+/// The paper's 2D metrics (PCK on all / visible / occluded joints) of predicted
+/// keypoints in image pixels, one list per sample; 3D metrics are null.
+pub fn score_2d(samples: &[Sample], keypoints_2d: &[Vec<[f32; 2]>]) -> Result<MetricsReport, EvalError> {
+    if samples.is_empty() {
+        return Err(EvalError::Empty);
+    }
+    let (gt, pred) = inputs_2d(samples, keypoints_2d.iter().map(Vec::as_slice))?;
+    Ok(compute_report(&pred, &gt)?)
+}
+
 fn sets<const D: usize>(points: Vec<[f64; D]>, per: usize) -> Result<PointSets<D>, EvalError> {
     Ok(PointSets::new(per, points)?)
 }
@@ -101,15 +133,8 @@ pub fn evaluate(model: &Hamer, samples: &[Sample], opts: &EvalOptions) -> Result
         return Err(EvalError::Empty);
     }
     let predictions = predict(model, samples, opts)?;
-    let f64s2 = |v: &[[f32; 2]]| v.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect::<Vec<_>>();
     let f64s3 = |v: &[[f32; 3]]| v.iter().map(|p| p.map(f64::from)).collect::<Vec<_>>();
-    let mut gt = MetricInputs { role: Role::Gt, keypoints_3d: None, vertices: None, keypoints_2d: None, box_size: None, valid: None, occluded: None };
-    let mut pred = MetricInputs { role: Role::Pred, keypoints_3d: None, vertices: None, keypoints_2d: None, box_size: None, valid: None, occluded: None };
-    gt.keypoints_2d = Some(sets(samples.iter().flat_map(|s| f64s2(&s.keypoints_2d)).collect(), NUM_KEYPOINTS)?);
-    pred.keypoints_2d = Some(sets(predictions.iter().flat_map(|p| f64s2(&p.keypoints_2d)).collect(), NUM_KEYPOINTS)?);
-    gt.box_size = Some(samples.iter().map(|s| f64::from(s.box_center_size().1)).collect());
-    gt.valid = Some(samples.iter().flat_map(|s| s.valid).collect());
-    gt.occluded = Some(samples.iter().flat_map(|s| s.occluded).collect());
+    let (mut gt, mut pred) = inputs_2d(samples, predictions.iter().map(|p| p.keypoints_2d.as_slice()))?;
     if samples.iter().all(|s| s.keypoints_3d.is_some()) {
         gt.keypoints_3d = Some(sets(samples.iter().flat_map(|s| f64s3(&s.keypoints_3d.expect("checked"))).collect(), NUM_KEYPOINTS)?);
         pred.keypoints_3d = Some(sets(predictions.iter().flat_map(|p| f64s3(&p.keypoints_3d)).collect(), NUM_KEYPOINTS)?);
@@ -141,10 +166,8 @@ pub fn crop_views(model: &Hamer, samples: &[&Sample], opts: &EvalOptions) -> Res
     let std = crate::preprocess::IMAGE_STD.map(|s| (s * 255.0) as f32);
     let mut out = Vec::with_capacity(samples.len());
     for chunk in samples.chunks(opts.batch_size.max(1)) {
-        let crops: Vec<_> = chunk.iter().map(|s| make_crop(s, opts.rescale_factor, size, &Perturbation::IDENTITY)).collect();
-        let n = crops.len() as i64;
-        let pixels: Vec<f32> = crops.iter().flat_map(|c| c.pixels.iter().copied()).collect();
-        let o = model.forward(&Tensor::from_slice(&pixels).view([n, 3, size as i64, size as i64]))?;
+        let (crops, img) = crop_batch(chunk, opts.rescale_factor, size);
+        let o = model.forward(&img)?;
         let verts = Vec::<f32>::try_from(o.vertices.to_kind(Kind::Float).flatten(0, -1)).expect("float tensor");
         let cam = Vec::<f32>::try_from(o.cam_t.to_kind(Kind::Float).flatten(0, -1)).expect("float tensor");
         for (b, c) in crops.iter().enumerate() {

@@ -17,8 +17,8 @@
 use tch::nn::{self, ModuleT};
 use tch::{Kind, Tensor};
 
-use crate::data::augment::{make_crop, Perturbation};
 use crate::data::sample::{Sample, NUM_KEYPOINTS};
+use crate::evaluate::{crop_batch, crop_to_image, score_2d, EvalError};
 use crate::model::{backbone_crop_px, Hamer, ModelError};
 
 /// Variable prefix of the head (outside the official HaMeR key space).
@@ -43,7 +43,7 @@ impl KeypointHead {
         let root = model.var_store().root() / PREFIX;
         let c = model.backbone().out_channels();
         let up = |p: nn::Path, i| {
-            // PyTorch's ConvTranspose2d default: kaiming-uniform with a = sqrt(5).
+            // tch's default initialisation (Kaiming-uniform); nothing official to match here.
             let cfg = nn::ConvTransposeConfig { stride: 2, padding: 1, bias: false, ..Default::default() };
             nn::conv_transpose2d(p, i, CHANNELS, 4, cfg)
         };
@@ -86,33 +86,19 @@ pub fn keypoint_loss(pred: &Tensor, labels: &Tensor) -> Tensor {
     diff.sum(Kind::Float) / (conf.sum(Kind::Float) + 1e-6)
 }
 
-/// PCK@`thr` of the head's keypoints on `samples` (unaugmented crops), with the
-/// threshold `thr` x the unexpanded box size as in [`crate::eval::metrics`];
-/// `None` when no keypoint is labelled.
-pub fn pck(model: &Hamer, head: &KeypointHead, samples: &[Sample], rescale_factor: f32, thr: f64, batch_size: usize) -> Result<Option<f64>, ModelError> {
+/// PCK@0.1 on all joints of the head's keypoints on `samples` (unaugmented crops,
+/// keypoints mapped back to image pixels), scored by [`crate::evaluate::score_2d`]
+/// exactly as the HaMeR runs' validation is.
+pub fn val_pck(model: &Hamer, head: &KeypointHead, samples: &[Sample], rescale_factor: f32, batch_size: usize) -> Result<Option<f64>, EvalError> {
     let size = model.config().image_size as usize;
-    let (mut hit, mut total) = (0usize, 0usize);
+    let mut keypoints = Vec::with_capacity(samples.len());
     for chunk in samples.chunks(batch_size.max(1)) {
-        let crops: Vec<_> = chunk.iter().map(|s| make_crop(s, rescale_factor, size, &Perturbation::IDENTITY)).collect();
-        let pixels: Vec<f32> = crops.iter().flat_map(|c| c.pixels.iter().copied()).collect();
-        let img = Tensor::from_slice(&pixels).view([crops.len() as i64, 3, size as i64, size as i64]);
+        let (crops, img) = crop_batch(chunk, rescale_factor, size);
         let pred = tch::no_grad(|| head.forward_t(model, &img, false))?;
         let pred = Vec::<f32>::try_from(pred.to_device(tch::Device::Cpu).flatten(0, -1)).expect("float tensor");
         for (b, (s, c)) in chunk.iter().zip(&crops).enumerate() {
-            let (_, box_size) = s.box_center_size();
-            for k in 0..NUM_KEYPOINTS {
-                let label = c.keypoints_2d[k];
-                if !s.valid[k] || label[2] <= 0.0 {
-                    continue;
-                }
-                let (dx, dy) = (pred[(b * NUM_KEYPOINTS + k) * 2] - label[0], pred[(b * NUM_KEYPOINTS + k) * 2 + 1] - label[1]);
-                let dist_px = f64::from((dx * dx + dy * dy).sqrt() * c.side);
-                total += 1;
-                if dist_px < thr * f64::from(box_size) {
-                    hit += 1;
-                }
-            }
+            keypoints.push(crop_to_image(s, c, &pred[b * NUM_KEYPOINTS * 2..(b + 1) * NUM_KEYPOINTS * 2]));
         }
     }
-    Ok((total > 0).then(|| hit as f64 / total as f64))
+    Ok(score_2d(samples, &keypoints)?.pck.all.thr_0_1)
 }

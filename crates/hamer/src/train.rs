@@ -390,21 +390,25 @@ fn load_backbone(model: &Hamer, path: &Path) -> Result<()> {
     let err = |message: String| TrainError::Checkpoint { path: path.to_path_buf(), message: format!("backbone_init: {message}") };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+    tch::no_grad(|| copy_variables(model, |name| name.starts_with("backbone."), |name| read_tensor(&st, name).map_err(err), err))
+}
+
+/// Copies `get(name)` into every variable of `model` whose name passes `select`
+/// (call under `no_grad`); a shape that differs from the variable's is an error.
+fn copy_variables(model: &Hamer, select: impl Fn(&str) -> bool, get: impl Fn(&str) -> Result<Tensor>, err: impl Fn(String) -> TrainError) -> Result<()> {
     let device = model.device();
-    tch::no_grad(|| -> Result<()> {
-        for (name, var) in model.var_store().variables() {
-            if !name.starts_with("backbone.") {
-                continue;
-            }
-            let src = read_tensor(&st, &name).map_err(err)?;
-            if src.size() != var.size() {
-                return Err(err(format!("{name}: shape {:?}, the model has {:?}", src.size(), var.size())));
-            }
-            let mut v = var.shallow_clone();
-            v.copy_(&src.to_device(device));
+    for (name, var) in model.var_store().variables() {
+        if !select(&name) {
+            continue;
         }
-        Ok(())
-    })
+        let src = get(&name)?;
+        if src.size() != var.size() {
+            return Err(err(format!("{name}: shape {:?}, the model has {:?}", src.size(), var.size())));
+        }
+        let mut v = var.shallow_clone();
+        v.copy_(&src.to_device(device));
+    }
+    Ok(())
 }
 
 /// Loss and validation curves, carried in checkpoints so a resumed run reports the whole run.
@@ -431,14 +435,7 @@ fn load_state(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainConfig
     let get = |name: &str| -> Result<Tensor> { read_tensor(&st, name).map_err(err) };
     let device = model.device();
     tch::no_grad(|| -> Result<()> {
-        for (name, var) in model.var_store().variables() {
-            let src = get(&name)?;
-            if src.size() != var.size() {
-                return Err(err(format!("{name}: shape {:?}, the model has {:?}", src.size(), var.size())));
-            }
-            let mut v = var.shallow_clone();
-            v.copy_(&src.to_device(device));
-        }
+        copy_variables(model, |_| true, get, err)?;
         for i in 0..opt.names.len() {
             let n = opt.names[i].clone();
             opt.exp_avg[i].copy_(&get(&format!("optimizer.exp_avg.{n}"))?.to_device(device));
@@ -533,22 +530,16 @@ pub fn mean_orientation(samples: &[Sample], indices: &[usize]) -> [[f64; 3]; 3] 
     if n == 0 {
         return eye;
     }
-    let svd = crate::eval::svd3::svd3(&sum);
+    use crate::eval::svd3::{det, matmul, svd3, transpose};
+    let svd = svd3(&sum);
     // A mean matrix this close to zero has no meaningful nearest rotation.
     if svd.sigma[0] < 0.05 * n as f64 {
         return eye;
     }
-    // Nearest rotation U diag(1, 1, det(U V^T)) V^T.
-    let (u, v) = (svd.u, svd.v);
-    let mut r = [[0.0f64; 3]; 3];
-    let det = |m: &[[f64; 3]; 3]| m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    let d = (det(&u) * det(&v)).signum();
-    for (i, row) in r.iter_mut().enumerate() {
-        for (j, x) in row.iter_mut().enumerate() {
-            *x = u[i][0] * v[j][0] + u[i][1] * v[j][1] + d * u[i][2] * v[j][2];
-        }
-    }
-    r
+    // Nearest rotation U diag(1, 1, sign det(U V^T)) V^T.
+    let mut z = eye;
+    z[2][2] = det(&matmul(&svd.u, &transpose(&svd.v))).signum();
+    matmul(&matmul(&svd.u, &z), &transpose(&svd.v))
 }
 
 /// Xavier-uniform weights with gain 0.01 and zero biases for the head's pose, shape and
@@ -722,7 +713,7 @@ pub fn train(
         // One update; `fields` are the loss terms of the log line.
         let (loss, fields) = if let Some(head) = &keypoint_head {
             let pred = head.forward_t(&model, &bt.img, true)?;
-            let l = keypoint_loss(&pred, &bt.kp2d.to_device(pred.device()));
+            let l = keypoint_loss(&pred, &bt.kp2d);
             let loss = l.double_value(&[]);
             if !loss.is_finite() {
                 return Err(TrainError::Diverged { step, loss });
@@ -796,7 +787,7 @@ pub fn train(
         if !val.is_empty() && ((cfg.schedule.eval_every > 0 && done % cfg.schedule.eval_every == 0) || done == steps) {
             let batch_size = cfg.schedule.batch_size.max(8);
             let pck = match &keypoint_head {
-                Some(head) => crate::keypoint_head::pck(&model, head, val, cfg.rescale_factor, 0.1, batch_size)?,
+                Some(head) => crate::keypoint_head::val_pck(&model, head, val, cfg.rescale_factor, batch_size)?,
                 None => evaluate(&model, val, &EvalOptions { batch_size, rescale_factor: cfg.rescale_factor })?.report.pck.all.thr_0_1,
             };
             let pck = pck.unwrap_or(f64::NAN);

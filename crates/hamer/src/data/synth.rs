@@ -199,8 +199,6 @@ pub struct DomainSpec {
 /// The distribution of a hand's orientation in the camera frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Orientation {
-    /// Uniform over all rotations.
-    Sphere,
     /// A hand on an arm seen from the front: fingers mostly towards the top of
     /// the frame ([`upright_rotation`]), any roll about the pointing direction.
     Upright,
@@ -433,6 +431,12 @@ fn egocentric_rotation(d: Vec3, n: Vec3, rng: &mut StdRng) -> Mat3 {
     // The palm faces away from the camera and downwards.
     let up_hint = Vec3::new(0.0, 1.0, 0.3).normalize();
     let target_n = (up_hint - target_d * target_d.dot(up_hint)).normalize();
+    frame_rotation(d, n, target_d, target_n, roll)
+}
+
+/// The rotation that takes the orthonormal pair (`d`, `n`) to (`target_d`, `target_n`),
+/// then turns by `roll` about `target_d`.
+fn frame_rotation(d: Vec3, n: Vec3, target_d: Vec3, target_n: Vec3, roll: f32) -> Mat3 {
     let m_src = Mat3::from_cols(d, n, d.cross(n));
     let m_dst = Mat3::from_cols(target_d, target_n, target_d.cross(target_n));
     Mat3::from_axis_angle(target_d, roll) * m_dst * m_src.transpose()
@@ -451,9 +455,7 @@ fn upright_rotation(d: Vec3, n: Vec3, rng: &mut StdRng) -> Mat3 {
     let target_d = Vec3::new(inplane.sin() * tilt.cos(), -inplane.cos() * tilt.cos(), tilt.sin());
     let toward_camera = Vec3::NEG_Z;
     let target_n = (toward_camera - target_d * target_d.dot(toward_camera)).normalize();
-    let m_src = Mat3::from_cols(d, n, d.cross(n));
-    let m_dst = Mat3::from_cols(target_d, target_n, target_d.cross(target_n));
-    Mat3::from_axis_angle(target_d, roll) * m_dst * m_src.transpose()
+    frame_rotation(d, n, target_d, target_n, roll)
 }
 
 /// Hand pointing direction (wrist to middle knuckle) and palm normal in the model frame.
@@ -576,7 +578,6 @@ impl World {
         let mut hand = pose_hand(&self.hands, right, grasp, &mut pose_rng, |kp, rng| {
             let (d, n) = hand_axes(kp, right);
             match spec.orientation {
-                Orientation::Sphere => random_rotation(rng),
                 Orientation::Upright => upright_rotation(d, n, rng),
                 Orientation::Egocentric => egocentric_rotation(d, n, rng),
             }
