@@ -106,9 +106,12 @@ fn synth_train_eval_end_to_end() {
     assert!(again.contains("re-using 24 samples"), "{again}");
 
     let config = tmp.path().join("run.toml");
-    let text = tiny_config(&config);
+    // A box padding other than HaMeR's 2.0, which `eval` must take from the run's config.
+    let text = tiny_config(&config).replace("rescale_factor = 2.0", "rescale_factor = 1.5");
+    std::fs::write(&config, &text).unwrap();
     let cfg = TrainConfig::from_toml_str(&text, "printed").unwrap();
     assert_eq!(cfg.model.image_size, 64);
+    assert_eq!(cfg.rescale_factor, 1.5);
 
     let run = tmp.path().join("run");
     let out = ok(&[
@@ -178,6 +181,8 @@ fn synth_train_eval_end_to_end() {
             .unwrap();
     let csv = std::fs::read_to_string(results.with_extension("csv")).unwrap();
     assert!(table.contains(&csv), "{table}");
+    // Read from config.toml beside the checkpoint, for the model and the baseline alike.
+    assert_eq!(json["rescale_factor"], 1.5, "{json}");
     let rows = json["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[0]["model"], s(&checkpoint));

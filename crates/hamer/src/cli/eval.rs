@@ -247,31 +247,33 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             .with_context(|| format!("loading evaluation dataset {arg}"))?;
         data.push((spec.name(), samples));
     }
+    // The run's train config: --config, else config.toml beside the checkpoint. It gives
+    // the box padding the run was trained with and what the baseline is built from.
+    let beside = args.checkpoint.parent().map(|d| RunDir::new(d).config()).filter(|p| p.is_file());
+    let run_cfg = match (&given.train, &beside) {
+        (Some(cfg), _) => Some(cfg.clone()),
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            Some(TrainConfig::from_toml_str(&text, &path.display().to_string())?)
+        }
+        (None, None) => None,
+    };
     let baseline = if args.baseline_mean_pose {
         let train_arg = args
             .train_data
             .as_deref()
             .context("--baseline-mean-pose needs --train-data")?;
-        let train_cfg = match &given.train {
-            Some(cfg) => cfg.clone(),
-            None => {
-                let beside = args.checkpoint.parent().map(|d| RunDir::new(d).config());
-                let path = beside.filter(|p| p.is_file()).with_context(|| {
-                    format!(
-                        "the mean-pose baseline needs the run's train config: no config.toml beside {}; pass --config RUNDIR/config.toml",
-                        args.checkpoint.display()
-                    )
-                })?;
-                let text = std::fs::read_to_string(&path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                TrainConfig::from_toml_str(&text, &path.display().to_string())?
-            }
-        };
+        let train_cfg = run_cfg.as_ref().with_context(|| {
+            format!(
+                "the mean-pose baseline needs the run's train config: no config.toml beside {}; pass --config RUNDIR/config.toml",
+                args.checkpoint.display()
+            )
+        })?;
         let train_set = DataSpec::parse(train_arg)?
             .load(Purpose::Train, args.skip_missing, &hands_mean)
             .with_context(|| format!("loading the baseline's training data {train_arg}"))?;
         Some(
-            mean_pose_model(&train_cfg, &hands, &train_set, device)
+            mean_pose_model(train_cfg, &hands, &train_set, device)
                 .context("building the mean-pose baseline")?,
         )
     } else {
@@ -286,7 +288,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     .with_context(|| format!("loading {}", args.checkpoint.display()))?;
     let rescale_factor = args
         .rescale_factor
-        .or(given.train.as_ref().map(|t| t.rescale_factor))
+        .or(run_cfg.as_ref().map(|t| t.rescale_factor))
         .unwrap_or(2.0);
     if !(rescale_factor.is_finite() && rescale_factor > 0.0) {
         bail!("--rescale-factor must be positive, got {rescale_factor}");
