@@ -157,10 +157,178 @@ fn write_atomic(path: &Path, text: &str) -> Result<()> {
     Ok(render::io::write_atomic(path, text.as_bytes())?)
 }
 
+/// The validation set (PCK curves): the wild domains in equal shares.
+fn val_set(p: &Preset, data_root: &Path) -> Result<Vec<Sample>> {
+    let mut val_cfg = SynthConfig { spp: p.spp, ..SynthConfig::single(Domain::ThirdPerson, p.seed + 1000, p.val_count, p.image_size) };
+    val_cfg.mixture = Domain::WILD.iter().map(|&domain| DomainShare { domain, weight: 1.0 }).collect();
+    dataset(data_root, "val", &val_cfg)
+}
+
+/// SHA-256 of a file's bytes, hex.
+fn file_digest(path: &Path) -> Result<String> {
+    use sha2::{Digest, Sha256};
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// What the cells' backbones start from.
+struct Pretrained {
+    results: Vec<PretrainResult>,
+    /// Per family, the checkpoint whose `backbone.*` the cells copy.
+    weights: Vec<(Family, PathBuf)>,
+    /// Families whose pretraining run was re-used by `--resume`.
+    reused: Vec<String>,
+}
+
+/// The JSON record beside a shipped weights file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ShippedRecord {
+    /// The preset whose `[pretrain]` stage made the weights.
+    pub preset: String,
+    /// The workspace commit that made them.
+    pub commit: Option<String>,
+    pub pretrain_set: SynthConfig,
+    pub result: PretrainResult,
+}
+
+const FAMILIES: [(Family, &str); 2] = [(Family::Resnet, "resnet"), (Family::Vit, "vit")];
+
+/// The preset's shipped weights and their records (ResNet, ViT), checked: both
+/// files there, the record readable and made for the preset's backbone.
+fn shipped_records(p: &Preset) -> Result<Vec<(PathBuf, ShippedRecord)>> {
+    let Some(files) = p.shipped_weights() else { return Ok(Vec::new()) };
+    let mut out = Vec::new();
+    for ((family, name), path) in FAMILIES.into_iter().zip(files) {
+        let backbone = match family {
+            Family::Resnet => &p.resnet,
+            Family::Vit => &p.vit,
+        };
+        let record_path = path.with_extension("json");
+        let missing = |what: &Path| {
+            anyhow::anyhow!(
+                "preset {}: the shipped {name} backbone's {} is missing; remake it with `cargo xtask ablate --preset {} --pretrain-only` (then copy OUT/pretrained/) or drop [pretrain.weights]",
+                p.name,
+                what.display(),
+                p.name
+            )
+        };
+        if !path.is_file() {
+            return Err(missing(&path));
+        }
+        let text = std::fs::read_to_string(&record_path).map_err(|_| missing(&record_path))?;
+        let record: ShippedRecord = serde_json::from_str(&text).with_context(|| format!("reading {}", record_path.display()))?;
+        if record.result.backbone != backbone_name(backbone) {
+            anyhow::bail!("{} was made for backbone {}, preset {} has {}", path.display(), record.result.backbone, p.name, backbone_name(backbone));
+        }
+        out.push((path, record));
+    }
+    Ok(out)
+}
+
+/// The starting weights of each family's backbone: the preset's shipped files when
+/// `use_shipped` and it names some, else one 2D keypoint pretraining run per family
+/// (cached like the cells); nothing without `[pretrain]`.
+fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Sample], use_shipped: bool) -> Result<Pretrained> {
+    let p = &opts.preset;
+    let mut out = Pretrained { results: Vec::new(), weights: Vec::new(), reused: Vec::new() };
+    let Some(pre_cfg) = p.pretrain_set() else { return Ok(out) };
+    if use_shipped && p.shipped_weights().is_some() {
+        for ((family, name), (path, record)) in FAMILIES.into_iter().zip(shipped_records(p)?) {
+            say(format!(
+                "pretraining {name}: shipped weights {} ({} steps on {} samples at commit {}, 2D PCK@0.1 {})",
+                path.display(),
+                record.result.steps,
+                record.result.samples,
+                record.commit.as_deref().unwrap_or("?"),
+                pct_text(record.result.val_pck_0_1)
+            ));
+            out.results.push(PretrainResult { shipped: Some(path.display().to_string()), ..record.result });
+            out.weights.push((family, path));
+        }
+        return Ok(out);
+    }
+    let pre_set = Arc::new(dataset(data_root, "pretrain", &pre_cfg)?);
+    for (family, name) in FAMILIES {
+        let backbone = match family {
+            Family::Resnet => &p.resnet,
+            Family::Vit => &p.vit,
+        };
+        let cfg = p.pretrain_config(backbone).expect("pretrain section present");
+        let hash = store::config_hash(&(&cfg, &pre_cfg))?;
+        let stage = Stage::<PretrainBody>::open(opts, &format!("pretrain_{name}"), &hash)?;
+        let result = match &stage.finished {
+            Some(body) if stage.run.model().exists() => {
+                say(format!("pretraining {name}: finished earlier, re-using {}", stage.dir.display()));
+                out.reused.push(name.to_string());
+                body.result.clone()
+            }
+            _ => {
+                say(format!("pretraining {name}: {} on 2D keypoints of {} samples, {} steps{}", backbone_name(backbone), pre_set.len(), cfg.schedule.steps, if stage.resuming { " (resuming)" } else { "" }));
+                let t0 = Instant::now();
+                let summary = train(&cfg, hands, pre_set.clone(), val, &stage.run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
+                    .with_context(|| format!("pretraining {name}"))?;
+                let result = PretrainResult {
+                    backbone: backbone_name(backbone),
+                    samples: summary.train_samples,
+                    steps: summary.steps,
+                    wall_clock_s: t0.elapsed().as_secs_f64(),
+                    resumed_from: summary.resumed_from,
+                    first_loss: summary.first_loss,
+                    last_loss: summary.last_loss,
+                    val_pck_0_1: summary.val_curve.last().map(|v| v.1),
+                    shipped: None,
+                };
+                stage.finish(hash, PretrainBody { result: result.clone() })?;
+                say(format!("pretraining {name}: done in {:.1} s, 2D PCK@0.1 of its heatmap head {}", result.wall_clock_s, pct_text(result.val_pck_0_1)));
+                result
+            }
+        };
+        out.results.push(result);
+        out.weights.push((family, stage.run.model()));
+    }
+    Ok(out)
+}
+
+fn pct_text(v: Option<f64>) -> String {
+    v.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v))
+}
+
+/// `--pretrain-only`: runs the preset's pretraining stage (ignoring shipped weights)
+/// and writes each family's `backbone.*` tensors and its [`ShippedRecord`] to
+/// `OUT/pretrained/<family>.{safetensors,json}`, ready to ship as `[pretrain.weights]`.
+pub fn pretrain_only(opts: &Options) -> Result<Vec<PathBuf>> {
+    let p = &opts.preset;
+    anyhow::ensure!(p.pretrain.is_some(), "preset {} has no [pretrain] section", p.name);
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let hands = HandModels::builtin()?;
+    let data_root = opts.out.join("data");
+    let val = val_set(p, &data_root)?;
+    let pre = pretraining(opts, &hands, &data_root, &val, false)?;
+    let dir = opts.out.join("pretrained");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut written = Vec::new();
+    for (((_, name), (_, checkpoint)), result) in FAMILIES.iter().zip(&pre.weights).zip(&pre.results) {
+        let tensors = tch::Tensor::read_safetensors(checkpoint).with_context(|| format!("reading {}", checkpoint.display()))?;
+        let backbone: Vec<(String, tch::Tensor)> = tensors.into_iter().filter(|(k, _)| k.starts_with("backbone.")).collect();
+        anyhow::ensure!(!backbone.is_empty(), "{} holds no backbone.* tensors", checkpoint.display());
+        let path = dir.join(format!("{name}.safetensors"));
+        let tmp = dir.join(format!(".{name}.safetensors.tmp"));
+        tch::Tensor::write_safetensors(&backbone, &tmp).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+        let record = ShippedRecord { preset: p.name.clone(), commit: opts.commit.clone(), pretrain_set: p.pretrain_set().expect("pretrain section"), result: result.clone() };
+        write_atomic(&path.with_extension("json"), &serde_json::to_string_pretty(&record)?)?;
+        say(format!("wrote {} and its record", path.display()));
+        written.push(path);
+    }
+    Ok(written)
+}
+
 /// Runs the whole grid and writes its outputs into `opts.out`.
 pub fn run(opts: &Options) -> Result<GridReport> {
     let t_start = Instant::now();
     let p = &opts.preset;
+    // A missing shipped file stops the grid before anything is generated or trained.
+    shipped_records(p)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let hands = HandModels::builtin()?;
     let data_root = opts.out.join("data");
@@ -168,9 +336,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     // 1. Datasets: the training mixture, a validation set over the wild domains, one test set per domain.
     let train_cfg = SynthConfig { spp: p.spp, ..SynthConfig::training(p.seed, p.train_count, p.image_size) };
     let train_set = Arc::new(dataset(&data_root, "train", &train_cfg)?);
-    let mut val_cfg = SynthConfig { spp: p.spp, ..SynthConfig::single(Domain::ThirdPerson, p.seed + 1000, p.val_count, p.image_size) };
-    val_cfg.mixture = Domain::WILD.iter().map(|&domain| DomainShare { domain, weight: 1.0 }).collect();
-    let val = dataset(&data_root, "val", &val_cfg)?;
+    let val = val_set(p, &data_root)?;
     let mut tests = Vec::new();
     for (i, domain) in Domain::ALL.into_iter().enumerate() {
         let cfg = SynthConfig { spp: p.spp, ..SynthConfig::single(domain, p.seed + 2000 + i as u64, p.test_count, p.image_size) };
@@ -178,47 +344,9 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     }
     let eval_opts = EvalOptions { batch_size: 32, rescale_factor: 2.0 };
 
-    // 2. Pretraining of each backbone family (2D keypoints on a separate set), cached like the cells.
-    let mut pretrained: Vec<(Family, PathBuf)> = Vec::new();
-    let mut reused_pretraining: Vec<String> = Vec::new();
-    let mut pretraining = Vec::new();
-    if let Some(pre) = &p.pretrain {
-        let pre_cfg = SynthConfig { spp: p.spp, ..SynthConfig::training(p.seed + 3000, pre.count, p.image_size) };
-        let pre_set = Arc::new(dataset(&data_root, "pretrain", &pre_cfg)?);
-        for (family, backbone, name) in [(Family::Resnet, &p.resnet, "resnet"), (Family::Vit, &p.vit, "vit")] {
-            let cfg = p.pretrain_config(backbone).expect("pretrain section present");
-            let hash = store::config_hash(&(&cfg, &pre_cfg))?;
-            let stage = Stage::<PretrainBody>::open(opts, &format!("pretrain_{name}"), &hash)?;
-            let result = match &stage.finished {
-                Some(body) if stage.run.model().exists() => {
-                    say(format!("pretraining {name}: finished earlier, re-using {}", stage.dir.display()));
-                    reused_pretraining.push(name.to_string());
-                    body.result.clone()
-                }
-                _ => {
-                    say(format!("pretraining {name}: {} on 2D keypoints of {} samples, {} steps{}", backbone_name(backbone), pre_set.len(), cfg.schedule.steps, if stage.resuming { " (resuming)" } else { "" }));
-                    let t0 = Instant::now();
-                    let summary = train(&cfg, &hands, pre_set.clone(), &val, &stage.run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
-                        .with_context(|| format!("pretraining {name}"))?;
-                    let result = PretrainResult {
-                        backbone: backbone_name(backbone),
-                        samples: summary.train_samples,
-                        steps: summary.steps,
-                        wall_clock_s: t0.elapsed().as_secs_f64(),
-                        resumed_from: summary.resumed_from,
-                        first_loss: summary.first_loss,
-                        last_loss: summary.last_loss,
-                        val_pck_0_1: summary.val_curve.last().map(|v| v.1),
-                    };
-                    stage.finish(hash, PretrainBody { result: result.clone() })?;
-                    say(format!("pretraining {name}: done in {:.1} s, 2D PCK@0.1 of its heatmap head {}", result.wall_clock_s, result.val_pck_0_1.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v))));
-                    result
-                }
-            };
-            pretraining.push(result);
-            pretrained.push((family, stage.run.model()));
-        }
-    }
+    // 2. The backbones' starting weights: shipped ones, or a pretraining run per family.
+    let pre = pretraining(opts, &hands, &data_root, &val, true)?;
+    let (pretraining, pretrained, reused_pretraining) = (pre.results, pre.weights, pre.reused);
 
     // 3. The cells.
     let mut cells = Vec::new();
@@ -236,7 +364,9 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         };
         let mut cfg = p.train_config(backbone, fraction);
         cfg.backbone_init = pretrained.iter().find(|(f, _)| f == family).map(|(_, path)| path.clone());
-        let hash = store::config_hash(&cfg)?;
+        // The weights' content is part of the cell's identity (shipped files can be remade in place).
+        let init_digest = cfg.backbone_init.as_deref().map(file_digest).transpose()?;
+        let hash = store::config_hash(&(&cfg, &init_digest))?;
         let stage = Stage::<CellBody>::open(opts, &slug(row), &hash)?;
         let run = &stage.run;
         if let Some(body) = stage.finished {

@@ -26,6 +26,10 @@ struct Args {
     /// No progress bars (logs only).
     #[arg(long)]
     quiet: bool,
+    /// Only run the preset's backbone pretraining (ignoring its shipped weights) and
+    /// write OUT/pretrained/{resnet,vit}.{safetensors,json}, the files a preset ships.
+    #[arg(long)]
+    pretrain_only: bool,
 }
 
 fn main() -> Result<()> {
@@ -41,7 +45,14 @@ fn main() -> Result<()> {
         .ok()
         .filter(|o| o.status.success())
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-    let report = ablate::grid::run(&ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit })?;
+    let opts = ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit };
+    if args.pretrain_only {
+        for path in ablate::grid::pretrain_only(&opts)? {
+            println!("{}", path.display());
+        }
+        return Ok(());
+    }
+    let report = ablate::grid::run(&opts)?;
     println!("{}", report.markdown());
     println!("outputs in {}", out.display());
     Ok(())

@@ -3,9 +3,12 @@
 //! - `smoke`: seconds; the integration test runs it.
 //! - `cpu`: sized for a 2-core machine (about 20 minutes including data).
 //! - `paper`: ResNet-50 and ViT-H/16 at 256x192 with the paper's schedule, for a GPU.
+use std::path::{Path, PathBuf};
+
 use serde::{Deserialize, Serialize};
 
 use hamer::data::augment::AugmentConfig;
+use hamer::data::synth::SynthConfig;
 use hamer::model::{BackboneSpec, Config as ModelConfig, HeadSpec};
 use hamer::train::{Objective, Schedule, TrainConfig};
 use heads::losses::LossWeights;
@@ -44,6 +47,10 @@ pub struct Preset {
     /// the cells train their backbones from scratch.
     #[serde(default)]
     pub pretrain: Option<Pretrain>,
+    /// The folder relative paths of the preset resolve from (the preset file's; the
+    /// crate's `presets/` for the built-in ones).
+    #[serde(skip)]
+    pub dir: PathBuf,
 }
 
 /// The pretraining stage: one run per backbone family on its own synthetic set
@@ -51,9 +58,40 @@ pub struct Preset {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Pretrain {
-    /// Samples of the pretraining set (the training mixture, another seed).
+    /// Samples of the pretraining set.
     pub count: usize,
+    /// Seed of the pretraining set (default: the preset's seed + 3000).
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Domains of the pretraining set.
+    #[serde(default)]
+    pub mixture: PretrainMixture,
+    /// Backbones made earlier by this stage (`--pretrain-only`) and shipped with the
+    /// workspace, like the paper's downloaded ViTPose / ImageNet weights: when set, the
+    /// cells start from these files and the stage does not run.
+    #[serde(default)]
+    pub weights: Option<ShippedWeights>,
     pub schedule: Schedule,
+}
+
+/// Domains of the pretraining set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PretrainMixture {
+    /// The cells' training mixture (mostly studio).
+    #[default]
+    Training,
+    /// The four domains in equal shares (ViTPose's COCO is in-the-wild imagery).
+    Even,
+}
+
+/// Shipped backbone weights (`backbone.*` tensors in safetensors), each with a JSON
+/// record beside it (same stem) of the run that made it; paths relative to the preset's folder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShippedWeights {
+    pub resnet: PathBuf,
+    pub vit: PathBuf,
 }
 
 /// Errors of presets.
@@ -78,11 +116,34 @@ impl Preset {
             }
             other => return Err(PresetError::Unknown(other.into())),
         };
-        let p: Preset = toml::from_str(&text).map_err(|e| PresetError::Parse { source_name: source.clone(), message: e.to_string() })?;
+        let mut p: Preset = toml::from_str(&text).map_err(|e| PresetError::Parse { source_name: source.clone(), message: e.to_string() })?;
+        p.dir = if name_or_path.ends_with(".toml") {
+            Path::new(name_or_path).parent().map(Path::to_path_buf).unwrap_or_default()
+        } else {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("presets")
+        };
         if !(p.small_fraction > 0.0 && p.small_fraction <= 1.0) || p.train_count == 0 || p.test_count == 0 || p.pretrain.as_ref().is_some_and(|pre| pre.count == 0) {
             return Err(PresetError::Parse { source_name: source, message: "small_fraction must be in (0, 1] and the sample counts positive".into() });
         }
         Ok(p)
+    }
+
+    /// The pretraining set (`None` without `[pretrain]`).
+    pub fn pretrain_set(&self) -> Option<SynthConfig> {
+        let pre = self.pretrain.as_ref()?;
+        let seed = pre.seed.unwrap_or(self.seed + 3000);
+        let cfg = match pre.mixture {
+            PretrainMixture::Training => SynthConfig::training(seed, pre.count, self.image_size),
+            PretrainMixture::Even => SynthConfig::even(seed, pre.count, self.image_size),
+        };
+        Some(SynthConfig { spp: self.spp, ..cfg })
+    }
+
+    /// The shipped weights of the ResNet and ViT families, resolved (`None` when the
+    /// preset ships none).
+    pub fn shipped_weights(&self) -> Option<[PathBuf; 2]> {
+        let w = self.pretrain.as_ref()?.weights.as_ref()?;
+        Some([self.dir.join(&w.resnet), self.dir.join(&w.vit)])
     }
 
     /// The 2D keypoint pretraining config of a backbone (`None` without `[pretrain]`).

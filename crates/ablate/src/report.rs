@@ -106,6 +106,9 @@ pub struct PretrainResult {
     pub last_loss: Option<f64>,
     /// PCK@0.1 of the heatmap head on the validation set at the end.
     pub val_pck_0_1: Option<f64>,
+    /// The shipped weights file this row describes (the run was not repeated by this call).
+    #[serde(default)]
+    pub shipped: Option<String>,
 }
 
 /// Values from Table 5 of the paper that this workspace states as reference:
@@ -242,8 +245,17 @@ impl GridReport {
             s.push_str(
                 "\n## Backbone pretraining\n\nEach family's backbone is first trained on the 2D keypoints of a separate synthetic set \
                  (a heatmap head read out by soft-argmax), standing in for the ImageNet / ViTPose weights the paper starts from; \
-                 both data scales of a family start from the same weights.\n\n\
-                 | backbone | samples | steps | first loss | last loss | 2D PCK@0.1 (val) | wall-clock (s) |\n|---|---|---|---|---|---|---|\n",
+                 both data scales of a family start from the same weights.",
+            );
+            if self.pretraining.iter().any(|r| r.shipped.is_some()) {
+                s.push_str(
+                    " Here the weights are the files the preset ships (made once by this stage, \
+                     `cargo xtask ablate --preset <name> --pretrain-only`, at the commit and in the time their records give), \
+                     not rerun by this call, as the paper downloads its backbones' weights.",
+                );
+            }
+            s.push_str(
+                "\n\n| backbone | samples | steps | first loss | last loss | 2D PCK@0.1 (val) | wall-clock (s) |\n|---|---|---|---|---|---|---|\n",
             );
             for r in &self.pretraining {
                 let f = |v: Option<f64>| v.map_or_else(|| "–".to_owned(), |x| format!("{x:.4}"));
@@ -257,7 +269,11 @@ impl GridReport {
                     f(r.last_loss),
                     pct(r.val_pck_0_1),
                     r.wall_clock_s,
-                    r.resumed_from.map_or(String::new(), |step| format!(" (resumed at step {step})"))
+                    match (&r.shipped, r.resumed_from) {
+                        (Some(_), _) => " (shipped, not rerun)".to_string(),
+                        (None, Some(step)) => format!(" (resumed at step {step})"),
+                        (None, None) => String::new(),
+                    }
                 );
             }
         }

@@ -49,5 +49,37 @@ fn smoke_grid_writes_consistent_outputs_and_resumes() {
     let log = run(&["--resume"]);
     let earlier = |what: &str| log.lines().filter(|l| l.contains(what) && l.contains("finished earlier")).count();
     assert_eq!((earlier("] cell "), earlier("] pretraining ")), (4, 2), "{log}");
+
+    // --pretrain-only exports the backbones (here re-using the finished pretraining runs)...
+    let log = run(&["--resume", "--pretrain-only"]);
+    assert_eq!(earlier("] pretraining "), 2, "{log}");
+    let shipped = out.join("pretrained");
+    for name in ["resnet", "vit"] {
+        let weights = tch::Tensor::read_safetensors(shipped.join(format!("{name}.safetensors"))).unwrap();
+        assert!(!weights.is_empty() && weights.iter().all(|(k, _)| k.starts_with("backbone.")), "{name}");
+        let record: ablate::grid::ShippedRecord = serde_json::from_str(&std::fs::read_to_string(shipped.join(format!("{name}.json"))).unwrap()).unwrap();
+        assert_eq!(record.result, report.pretraining[if name == "resnet" { 0 } else { 1 }]);
+    }
+    // ...and a preset that ships them runs its cells from those files without pretraining.
+    let preset = out.join("shipped.toml");
+    let text = format!(
+        "{}\n[pretrain.weights]\nresnet = \"pretrained/resnet.safetensors\"\nvit = \"pretrained/vit.safetensors\"\n",
+        include_str!("../presets/smoke.toml")
+    );
+    std::fs::write(&preset, text).unwrap();
+    let grid = out.join("from-shipped");
+    let o = Command::new(env!("CARGO_BIN_EXE_ablate")).args(["--quiet", "--preset"]).arg(&preset).arg("--out").arg(&grid).output().unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert_eq!(log.lines().filter(|l| l.contains("shipped weights")).count(), 2, "{log}");
+    assert!(!log.contains("on 2D keypoints of"), "pretrained again: {log}");
+    let md = std::fs::read_to_string(grid.join("report.md")).unwrap();
+    assert_eq!(md.matches("(shipped, not rerun)").count(), 2, "{md}");
+    // A shipped file that is gone is an error naming it and the command that remakes it.
+    std::fs::remove_file(shipped.join("vit.json")).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_ablate")).args(["--quiet", "--preset"]).arg(&preset).arg("--out").arg(out.join("broken")).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("vit.json") && err.contains("--pretrain-only"), "{err}");
+    assert!(!out.join("broken").exists(), "a refused grid must not leave output");
     std::fs::remove_dir_all(&out).unwrap();
 }

@@ -23,6 +23,8 @@ pub enum DomainArg {
     EgocentricWide,
     /// The training mixture: 94 % studio, 2 % of each wild domain.
     Training,
+    /// The four domains in equal shares (the backbone pretraining set).
+    Even,
 }
 
 impl DomainArg {
@@ -35,6 +37,7 @@ impl DomainArg {
             DomainArg::Egocentric => single(Domain::Egocentric),
             DomainArg::EgocentricWide => single(Domain::EgocentricWide),
             DomainArg::Training => SynthConfig::training(seed, count, image_size),
+            DomainArg::Even => SynthConfig::even(seed, count, image_size),
         }
     }
 }

@@ -267,6 +267,15 @@ impl SynthConfig {
         cfg
     }
 
+    /// The four domains in equal shares: the set the shipped pretrained backbones
+    /// learn 2D keypoints on (the stand-in for ViTPose's in-the-wild COCO images).
+    pub fn even(seed: u64, count: usize, image_size: u32) -> Self {
+        let mut cfg = Self::single(Domain::Studio, seed, count, image_size);
+        cfg.mixture = Domain::ALL.iter().map(|&domain| DomainShare { domain, weight: 1.0 }).collect();
+        cfg.store_vertices = false;
+        cfg
+    }
+
     pub fn validate(&self) -> Result<()> {
         let bad = |field, value: String, reason| Err(SynthError::Config { field, value, reason });
         if !(16..=1024).contains(&self.image_size) {
