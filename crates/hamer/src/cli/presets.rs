@@ -79,11 +79,11 @@ pub fn model_of(name: &str) -> Option<Config> {
 ///
 /// - `tiny`: 100 steps of batch 8 at lr 1e-3 (seconds on two cores);
 /// - `cpu_vit`, `cpu_resnet`, `small`, `small_resnet`: the schedule of the ablation's
-///   `cpu` preset (crates/ablate/presets/cpu.toml: 900 steps of batch 16, lr 1e-4 with
-///   100 warm-up steps and a cosine decay to 5 %, weight decay 1e-4, gradient clip 1),
-///   from a randomly initialised backbone: the ablation first pretrains each backbone on
-///   2D keypoints (its `[pretrain]` section); by hand, that is a run with
-///   `objective = "keypoints_2d"` whose `model.safetensors` is then given as `backbone_init`;
+///   `cpu` preset (crates/ablate/presets/cpu.toml: 1200 steps of batch 16, lr 1e-4 with
+///   100 warm-up steps and a cosine decay to 5 %, weight decay 1e-4, gradient clip 1);
+///   `cpu_vit` and `cpu_resnet` start their backbones from the shipped 2D keypoint
+///   pretraining (`crates/hamer/pretrained/`, what the ablation's cells start from),
+///   `small` and `small_resnet` from random weights;
 /// - `hamer`, `hamer_resnet50`: the paper's optimiser (AdamW, lr 1e-5, weight decay
 ///   1e-4) on the full-size models; steps and batch size are a starting point for
 ///   one GPU, not the paper's multi-GPU run.
@@ -108,11 +108,12 @@ pub fn train_preset(name: &str) -> Option<TrainConfig> {
     let schedule = match name {
         "tiny" => constant(100, 8, 1e-3, 50, 0, 10),
         "hamer" | "hamer_resnet50" => constant(100_000, 32, 1e-5, 1000, 5000, 100),
-        _ => Schedule { warmup_steps: 100, decay: LrDecay::Cosine, min_lr_ratio: 0.05, ..constant(900, 16, 1e-4, 100, 200, 10) },
+        _ => Schedule { warmup_steps: 100, decay: LrDecay::Cosine, min_lr_ratio: 0.05, ..constant(1200, 16, 1e-4, 100, 200, 10) },
     };
+    let backbone_init = matches!(name, "cpu_vit" | "cpu_resnet").then(|| shipped_backbone(name));
     Some(TrainConfig {
         objective: Default::default(),
-        backbone_init: None,
+        backbone_init,
         seed: 0,
         model,
         schedule,
@@ -122,6 +123,11 @@ pub fn train_preset(name: &str) -> Option<TrainConfig> {
         data_fraction: 1.0,
         adversarial: true,
     })
+}
+
+/// The shipped pretrained backbone of a CPU preset, in this source tree.
+pub fn shipped_backbone(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pretrained").join(format!("{name}.safetensors"))
 }
 
 #[cfg(test)]
@@ -150,6 +156,11 @@ mod tests {
             assert_eq!(cfg.model.backbone, spec, "{name}");
             assert_eq!(cfg.model.image_size, ablation["image_size"].as_integer().unwrap(), "{name}");
             assert_eq!(cfg.model.focal_length, ablation["focal_length"].as_float().unwrap(), "{name}");
+            // The same shipped backbone as the ablation's cells.
+            let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../ablate/presets").join(ablation["pretrain"]["weights"][backbone].as_str().unwrap());
+            let init = cfg.backbone_init.as_deref().unwrap();
+            assert!(init.is_file(), "{}", init.display());
+            assert_eq!(std::fs::canonicalize(init).unwrap(), std::fs::canonicalize(shipped).unwrap(), "{name}");
         }
     }
 }
