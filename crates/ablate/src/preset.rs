@@ -143,7 +143,7 @@ impl Preset {
     /// preset ships none).
     pub fn shipped_weights(&self) -> Option<[PathBuf; 2]> {
         let w = self.pretrain.as_ref()?.weights.as_ref()?;
-        Some([self.dir.join(&w.resnet), self.dir.join(&w.vit)])
+        Some([lexical(&self.dir.join(&w.resnet)), lexical(&self.dir.join(&w.vit))])
     }
 
     /// The 2D keypoint pretraining config of a backbone (`None` without `[pretrain]`).
@@ -173,6 +173,22 @@ impl Preset {
     }
 }
 
+/// `path` with `.` dropped and `dir/..` folded, without touching the file system.
+fn lexical(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for c in path.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir if matches!(out.components().next_back(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,5 +207,12 @@ mod tests {
             }
         }
         assert!(matches!(Preset::load("huge"), Err(PresetError::Unknown(_))));
+        // The cpu preset ships both backbones, named without `..` detours.
+        let [resnet, vit] = Preset::load("cpu").unwrap().shipped_weights().unwrap();
+        for f in [&resnet, &vit] {
+            assert!(f.is_file() && !f.components().any(|c| c == std::path::Component::ParentDir), "{}", f.display());
+        }
+        assert_eq!(lexical(Path::new("a/./b/../../c/../d")), Path::new("d"));
+        assert_eq!(lexical(Path::new("../x/..")), Path::new(".."));
     }
 }
