@@ -166,9 +166,16 @@ fn val_set(p: &Preset, data_root: &Path) -> Result<Vec<Sample>> {
 
 /// SHA-256 of a file's bytes, hex.
 fn file_digest(path: &Path) -> Result<String> {
-    use sha2::{Digest, Sha256};
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+    Ok(store::sha256_hex(&bytes))
+}
+
+/// The preset's backbone of a family.
+fn backbone_of(p: &Preset, family: Family) -> &BackboneSpec {
+    match family {
+        Family::Resnet => &p.resnet,
+        Family::Vit => &p.vit,
+    }
 }
 
 /// What the cells' backbones start from.
@@ -199,10 +206,7 @@ fn shipped_records(p: &Preset) -> Result<Vec<(PathBuf, ShippedRecord)>> {
     let Some(files) = p.shipped_weights() else { return Ok(Vec::new()) };
     let mut out = Vec::new();
     for ((family, name), path) in FAMILIES.into_iter().zip(files) {
-        let backbone = match family {
-            Family::Resnet => &p.resnet,
-            Family::Vit => &p.vit,
-        };
+        let backbone = backbone_of(p, family);
         let record_path = path.with_extension("json");
         let missing = |what: &Path| {
             anyhow::anyhow!(
@@ -225,15 +229,15 @@ fn shipped_records(p: &Preset) -> Result<Vec<(PathBuf, ShippedRecord)>> {
     Ok(out)
 }
 
-/// The starting weights of each family's backbone: the preset's shipped files when
-/// `use_shipped` and it names some, else one 2D keypoint pretraining run per family
-/// (cached like the cells); nothing without `[pretrain]`.
-fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Sample], use_shipped: bool) -> Result<Pretrained> {
+/// The starting weights of each family's backbone: the `shipped` files and records
+/// ([`shipped_records`]) when there are any, else one 2D keypoint pretraining run per
+/// family (cached like the cells); nothing without `[pretrain]`.
+fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Sample], shipped: Vec<(PathBuf, ShippedRecord)>) -> Result<Pretrained> {
     let p = &opts.preset;
     let mut out = Pretrained { results: Vec::new(), weights: Vec::new(), reused: Vec::new() };
     let Some(pre_cfg) = p.pretrain_set() else { return Ok(out) };
-    if use_shipped && p.shipped_weights().is_some() {
-        for ((family, name), (path, record)) in FAMILIES.into_iter().zip(shipped_records(p)?) {
+    if !shipped.is_empty() {
+        for ((family, name), (path, record)) in FAMILIES.into_iter().zip(shipped) {
             say(format!(
                 "pretraining {name}: shipped weights {} ({} steps on {} samples at commit {}, 2D PCK@0.1 {})",
                 path.display(),
@@ -249,10 +253,7 @@ fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Samp
     }
     let pre_set = Arc::new(dataset(data_root, "pretrain", &pre_cfg)?);
     for (family, name) in FAMILIES {
-        let backbone = match family {
-            Family::Resnet => &p.resnet,
-            Family::Vit => &p.vit,
-        };
+        let backbone = backbone_of(p, family);
         let cfg = p.pretrain_config(backbone).expect("pretrain section present");
         let hash = store::config_hash(&(&cfg, &pre_cfg))?;
         let stage = Stage::<PretrainBody>::open(opts, &format!("pretrain_{name}"), &hash)?;
@@ -303,7 +304,7 @@ pub fn pretrain_only(opts: &Options) -> Result<Vec<PathBuf>> {
     let hands = HandModels::builtin()?;
     let data_root = opts.out.join("data");
     let val = val_set(p, &data_root)?;
-    let pre = pretraining(opts, &hands, &data_root, &val, false)?;
+    let pre = pretraining(opts, &hands, &data_root, &val, Vec::new())?;
     let dir = opts.out.join("pretrained");
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut written = Vec::new();
@@ -328,7 +329,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let t_start = Instant::now();
     let p = &opts.preset;
     // A missing shipped file stops the grid before anything is generated or trained.
-    shipped_records(p)?;
+    let shipped = shipped_records(p)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let hands = HandModels::builtin()?;
     let data_root = opts.out.join("data");
@@ -345,7 +346,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let eval_opts = EvalOptions { batch_size: 32, rescale_factor: 2.0 };
 
     // 2. The backbones' starting weights: shipped ones, or a pretraining run per family.
-    let pre = pretraining(opts, &hands, &data_root, &val, true)?;
+    let pre = pretraining(opts, &hands, &data_root, &val, shipped)?;
     let (pretraining, pretrained, reused_pretraining) = (pre.results, pre.weights, pre.reused);
 
     // 3. The cells.
@@ -354,10 +355,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let mut models = Vec::new();
     let mut reused_rows = Vec::new();
     for (k, (row, family, scale)) in ROWS.iter().enumerate() {
-        let backbone = match family {
-            Family::Resnet => &p.resnet,
-            Family::Vit => &p.vit,
-        };
+        let backbone = backbone_of(p, *family);
         let fraction = match scale {
             Scale::Small => p.small_fraction,
             Scale::Large => 1.0,

@@ -79,8 +79,12 @@ pub struct Index {
 /// in declaration order and maps in key order, so equal configurations hash equally.
 pub fn config_hash<T: Serialize>(config: &T) -> Result<String> {
     let json = serde_json::to_vec(config).map_err(|e| StoreError::Config { message: e.to_string() })?;
-    let digest = Sha256::digest(&json);
-    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
+    Ok(sha256_hex(&json))
+}
+
+/// SHA-256 of `bytes`, hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
