@@ -148,7 +148,7 @@ fn score(model: &Hamer, row: &str, backbone: &str, fraction: f64, tests: &[(Doma
 fn backbone_name(spec: &BackboneSpec) -> String {
     match spec {
         BackboneSpec::Preset(p) => serde_json::to_string(p).unwrap_or_default().trim_matches('"').to_string(),
-        BackboneSpec::Vit(c) => format!("vit_d{}_w{}", c.depth, c.embed_dim),
+        BackboneSpec::Vit(c) => format!("vit_d{}_w{}{}", c.depth, c.embed_dim, if c.hybrid.is_some() { "_hybrid" } else { "" }),
         BackboneSpec::Resnet(c) => format!("resnet{:?}_w{}", c.layers, c.width).replace([' ', '[', ']'], "").replace(',', "-"),
     }
 }

@@ -185,28 +185,30 @@ impl ModuleT for Bottleneck {
     }
 }
 
-/// ResNet trunk: `B x 3 x H x W` → `layer4` map `B x out_channels x H/32 x W/32`.
+/// The stem (`conv1`, `bn1`, max-pool) and the first `layers.len()` stages of a ResNet:
+/// `B x 3 x H x W` → `B x channels() x H/2^(k+1) x W/2^(k+1)` after k stages. The whole
+/// [`ResNet`] is the four-stage trunk; fewer stages are the CNN part of a hybrid ViT
+/// ([`crate::vit::Hybrid`]).
 #[derive(Debug)]
-pub struct ResNet {
+pub(crate) struct Trunk {
     conv1: nn::Conv2D,
     bn1: BatchNorm2d,
     stages: Vec<Vec<Bottleneck>>,
-    cfg: Config,
+    channels: i64,
 }
 
-impl ResNet {
+impl Trunk {
     /// Creates the variables under `p` with torchvision's init (Kaiming-normal
-    /// fan-out convolutions, BatchNorm 1/0).
-    pub fn new(p: nn::Path, cfg: &Config) -> Result<Self, ConfigError> {
-        cfg.validate()?;
-        let conv1 = conv(&p / "conv1", cfg.in_chans, cfg.width, 7, 2, 3);
-        let bn1 = BatchNorm2d::new(&p / "bn1", cfg.width, cfg);
+    /// fan-out convolutions, BatchNorm 1/0); `cfg.layers` is ignored for `layers`.
+    pub(crate) fn new(p: &nn::Path, cfg: &Config, layers: &[i64]) -> Self {
+        let conv1 = conv(p / "conv1", cfg.in_chans, cfg.width, 7, 2, 3);
+        let bn1 = BatchNorm2d::new(p / "bn1", cfg.width, cfg);
         let mut c_in = cfg.width;
-        let mut stages = Vec::with_capacity(4);
-        for (k, &blocks) in cfg.layers.iter().enumerate() {
+        let mut stages = Vec::with_capacity(layers.len());
+        for (k, &blocks) in layers.iter().enumerate() {
             let planes = cfg.width << k;
             let stride = if k == 0 { 1 } else { 2 };
-            let stage_path = &p / format!("layer{}", k + 1);
+            let stage_path = p / format!("layer{}", k + 1);
             let stage = (0..blocks)
                 .map(|i| {
                     let block = Bottleneck::new(&stage_path / i, c_in, planes, if i == 0 { stride } else { 1 }, cfg);
@@ -216,9 +218,14 @@ impl ResNet {
                 .collect();
             stages.push(stage);
         }
-        let net = Self { conv1, bn1, stages, cfg: cfg.clone() };
-        net.kaiming_init();
-        Ok(net)
+        let trunk = Self { conv1, bn1, stages, channels: c_in };
+        trunk.kaiming_init();
+        trunk
+    }
+
+    /// Channels of the last stage's output.
+    pub(crate) fn channels(&self) -> i64 {
+        self.channels
     }
 
     /// torchvision initialises convolutions with `kaiming_normal_(mode="fan_out", nonlinearity="relu")`.
@@ -240,6 +247,33 @@ impl ResNet {
             }
         });
     }
+}
+
+impl ModuleT for Trunk {
+    fn forward_t(&self, xs: &Tensor, train: bool) -> Tensor {
+        let x = self.bn1.forward_t(&self.conv1.forward(xs), train).relu();
+        let mut x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+        for block in self.stages.iter().flatten() {
+            x = block.forward_t(&x, train);
+        }
+        x
+    }
+}
+
+/// ResNet trunk: `B x 3 x H x W` → `layer4` map `B x out_channels x H/32 x W/32`.
+#[derive(Debug)]
+pub struct ResNet {
+    trunk: Trunk,
+    cfg: Config,
+}
+
+impl ResNet {
+    /// Creates the variables under `p` with torchvision's init (Kaiming-normal
+    /// fan-out convolutions, BatchNorm 1/0).
+    pub fn new(p: nn::Path, cfg: &Config) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        Ok(Self { trunk: Trunk::new(&p, cfg, &cfg.layers), cfg: cfg.clone() })
+    }
 
     /// The architecture this network was built with.
     pub fn config(&self) -> &Config {
@@ -250,12 +284,7 @@ impl ResNet {
 impl ModuleT for ResNet {
     /// `B x 3 x H x W` → `B x C x ceil(H/32) x ceil(W/32)`.
     fn forward_t(&self, xs: &Tensor, train: bool) -> Tensor {
-        let x = self.bn1.forward_t(&self.conv1.forward(xs), train).relu();
-        let mut x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
-        for block in self.stages.iter().flatten() {
-            x = block.forward_t(&x, train);
-        }
-        x
+        self.trunk.forward_t(xs, train)
     }
 }
 

@@ -66,6 +66,32 @@ pub struct Config {
     pub ratio: i64,
     /// Apply `last_norm` to the output tokens.
     pub last_norm: bool,
+    /// A hybrid ViT (Dosovitskiy et al., *An Image is Worth 16x16 Words*, ICLR 2021,
+    /// section 3.1): the tokens are the 1x1 patches of a ResNet feature map (a 1x1
+    /// `patch_embed.proj`) instead of 16x16 pixel patches. Absent, the default and every
+    /// official config: ViTPose's single patch convolution.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hybrid: Option<Hybrid>,
+}
+
+/// The CNN part of a hybrid ViT: the stem and the first `layers.len()` bottleneck
+/// stages of a torchvision-layout ResNet ([`crate::resnet`]) at `width` (64 in
+/// ResNet-50), under `patch_embed.backbone` (timm's `HybridEmbed` layout). Its output
+/// stride `2^(stages + 1)` must equal `patch_size` (16: three stages), ratio 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hybrid {
+    /// Bottleneck blocks per stage, 1 to 4 stages (`[3, 4, 6]` for ResNet-50's first three).
+    pub layers: Vec<i64>,
+    /// Stem width and stage-1 planes.
+    pub width: i64,
+}
+
+impl Hybrid {
+    /// The ResNet config its trunk is built from (torchvision's BatchNorm numbers).
+    fn resnet(&self, in_chans: i64, img_size: [i64; 2]) -> crate::resnet::Config {
+        crate::resnet::Config { layers: [1; 4], width: self.width, in_chans, img_size, bn_eps: 1e-5, bn_momentum: 0.1 }
+    }
 }
 
 impl Config {
@@ -85,8 +111,13 @@ impl Config {
         (self.img_size[0] / self.patch_size * self.ratio, self.img_size[1] / self.patch_size * self.ratio)
     }
 
-    /// Token grid produced by the patch convolution for an `h x w` input.
-    pub const fn grid_for(&self, h: i64, w: i64) -> (i64, i64) {
+    /// Token grid produced by the patch embedding (convolution or hybrid ResNet) for an `h x w` input.
+    pub fn grid_for(&self, h: i64, w: i64) -> (i64, i64) {
+        if let Some(hybrid) = &self.hybrid {
+            // The ResNet's stride-2 convolution, max-pool and stride-2 stages each give ceil(n / 2).
+            let halve = |n: i64| (0..hybrid.layers.len() + 1).fold(n, |n, _| (n + 1) / 2);
+            return (halve(h), halve(w));
+        }
         let (pad, k, s) = (self.patch_padding(), self.patch_size, self.patch_stride());
         ((h + 2 * pad - k) / s + 1, (w + 2 * pad - k) / s + 1)
     }
@@ -112,6 +143,22 @@ impl Config {
                 "patch_size",
                 format!("patch_size {} must be positive and divisible by ratio {}", self.patch_size, self.ratio),
             );
+        }
+        if let Some(hybrid) = &self.hybrid {
+            let stages = hybrid.layers.len();
+            if !(1..=4).contains(&stages) || hybrid.layers.iter().any(|&n| n < 1) || hybrid.width < 1 {
+                return bad(
+                    "hybrid",
+                    format!("needs 1 to 4 stages of at least one block and a positive width, got {:?} at width {}", hybrid.layers, hybrid.width),
+                );
+            }
+            let stride = 1i64 << (stages + 1);
+            if self.ratio != 1 || stride != self.patch_size {
+                return bad(
+                    "hybrid",
+                    format!("{stages} ResNet stages give output stride {stride}, but patch_size is {} (ratio {}); they must agree, with ratio 1", self.patch_size, self.ratio),
+                );
+            }
         }
         let (gh, gw) = self.grid_for(self.img_size[0], self.img_size[1]);
         if gh <= 0 || gw <= 0 {
@@ -162,6 +209,7 @@ impl Config {
             layernorm_eps: 1e-6,
             ratio: 1,
             last_norm: true,
+            hybrid: None,
         }
     }
 
@@ -267,6 +315,7 @@ impl FixtureVit {
             layernorm_eps: self.layernorm_eps,
             ratio: self.ratio,
             last_norm: self.last_norm,
+            hybrid: None,
         };
         cfg.validate()?;
         let disagree = |field: &'static str, stated: String, derived: String| {
@@ -427,6 +476,7 @@ impl ModuleT for Block {
 /// The ViTPose backbone: image batch `B x 3 x H x W` → feature map `B x C x Hp x Wp`.
 #[derive(Debug)]
 pub struct VisionTransformer {
+    hybrid: Option<crate::resnet::Trunk>,
     proj: nn::Conv2D,
     pos_embed: Tensor,
     blocks: Vec<Block>,
@@ -439,16 +489,25 @@ impl VisionTransformer {
     /// ViTPose's random init (checkpoints overwrite it).
     pub fn new(p: nn::Path, cfg: &Config) -> Result<Self, ConfigError> {
         cfg.validate()?;
+        let embed = &p / "patch_embed";
+        let hybrid = cfg.hybrid.as_ref().map(|h| {
+            let resnet = h.resnet(cfg.in_chans, cfg.img_size);
+            crate::resnet::Trunk::new(&(&embed / "backbone"), &resnet, &h.layers)
+        });
+        let (in_chans, kernel) = match &hybrid {
+            Some(trunk) => (trunk.channels(), 1),
+            None => (cfg.in_chans, cfg.patch_size),
+        };
         // PyTorch's Conv2d default (uniform in ±1/sqrt(fan_in)), which ViTPose keeps for the patch embedding.
-        let bound = 1.0 / ((cfg.in_chans * cfg.patch_size * cfg.patch_size).max(1) as f64).sqrt();
+        let bound = 1.0 / ((in_chans * kernel * kernel).max(1) as f64).sqrt();
         let conv_cfg = nn::ConvConfig {
-            stride: cfg.patch_stride(),
-            padding: cfg.patch_padding(),
+            stride: if hybrid.is_some() { 1 } else { cfg.patch_stride() },
+            padding: if hybrid.is_some() { 0 } else { cfg.patch_padding() },
             ws_init: nn::Init::Uniform { lo: -bound, up: bound },
             bs_init: nn::Init::Uniform { lo: -bound, up: bound },
             ..Default::default()
         };
-        let proj = nn::conv2d(&p / "patch_embed" / "proj", cfg.in_chans, cfg.embed_dim, cfg.patch_size, conv_cfg);
+        let proj = nn::conv2d(&embed / "proj", in_chans, cfg.embed_dim, kernel, conv_cfg);
         let (gh, gw) = cfg.patch_grid();
         // ViTPose initialises pos_embed with trunc_normal(std=0.02).
         let pos_embed = p.var("pos_embed", &[1, gh * gw + 1, cfg.embed_dim], nn::Init::Randn { mean: 0.0, stdev: 0.02 });
@@ -460,7 +519,7 @@ impl VisionTransformer {
             })
             .collect();
         let last_norm = cfg.last_norm.then(|| layer_norm(&p / "last_norm", cfg.embed_dim, cfg.layernorm_eps));
-        Ok(Self { proj, pos_embed, blocks, last_norm, cfg: cfg.clone() })
+        Ok(Self { hybrid, proj, pos_embed, blocks, last_norm, cfg: cfg.clone() })
     }
 
     /// The architecture this network was built with.
@@ -481,7 +540,10 @@ impl VisionTransformer {
     /// Tokens after the blocks and `last_norm`: `B x N x C` (and the grid).
     pub fn forward_tokens(&self, xs: &Tensor, train: bool) -> (Tensor, (i64, i64)) {
         // B x 3 x H x W -> B x C x Hp x Wp
-        let x = self.proj.forward(xs);
+        let x = match &self.hybrid {
+            Some(trunk) => self.proj.forward(&trunk.forward_t(xs, train)),
+            None => self.proj.forward(xs),
+        };
         let (_, _, gh, gw) = x.size4().expect("patch embedding gives B x C x Hp x Wp");
         // B x C x Hp x Wp -> B x N x C, tokens in row-major grid order
         let mut x = x.flatten(2, 3).transpose(1, 2) + self.patch_pos_embed(gh, gw);
