@@ -34,6 +34,21 @@ pub enum Family {
     Vit,
 }
 
+impl Family {
+    /// `resnet` / `vit`, as in file names and `--family`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Resnet => "resnet",
+            Self::Vit => "vit",
+        }
+    }
+
+    /// The family called `name` ([`Family::name`]).
+    pub fn parse(name: &str) -> Option<Self> {
+        [Self::Resnet, Self::Vit].into_iter().find(|f| f.name() == name)
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Scale {
     Small,
@@ -231,8 +246,8 @@ fn shipped_records(p: &Preset) -> Result<Vec<(PathBuf, ShippedRecord)>> {
 
 /// The starting weights of each family's backbone: the `shipped` files and records
 /// ([`shipped_records`]) when there are any, else one 2D keypoint pretraining run per
-/// family (cached like the cells); nothing without `[pretrain]`.
-fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Sample], shipped: Vec<(PathBuf, ShippedRecord)>) -> Result<Pretrained> {
+/// family (cached like the cells; only family `only` when given); nothing without `[pretrain]`.
+fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Sample], shipped: Vec<(PathBuf, ShippedRecord)>, only: Option<Family>) -> Result<Pretrained> {
     let p = &opts.preset;
     let mut out = Pretrained { results: Vec::new(), weights: Vec::new(), reused: Vec::new() };
     let Some(pre_cfg) = p.pretrain_set() else { return Ok(out) };
@@ -252,7 +267,7 @@ fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Samp
         return Ok(out);
     }
     let pre_set = Arc::new(dataset(data_root, "pretrain", &pre_cfg)?);
-    for (family, name) in FAMILIES {
+    for (family, name) in FAMILIES.into_iter().filter(|(f, _)| only.is_none_or(|o| o == *f)) {
         let backbone = backbone_of(p, family);
         let cfg = p.pretrain_config(backbone).expect("pretrain section present");
         let hash = store::config_hash(&(&cfg, &pre_cfg))?;
@@ -296,19 +311,21 @@ fn pct_text(v: Option<f64>) -> String {
 
 /// `--pretrain-only`: runs the preset's pretraining stage (ignoring shipped weights)
 /// and writes each family's `backbone.*` tensors and its [`ShippedRecord`] to
-/// `OUT/pretrained/<family>.{safetensors,json}`, ready to ship as `[pretrain.weights]`.
-pub fn pretrain_only(opts: &Options) -> Result<Vec<PathBuf>> {
+/// `OUT/pretrained/<family>.{safetensors,json}`, ready to ship as `[pretrain.weights]`;
+/// `only`: just that family (to remake one backbone).
+pub fn pretrain_only(opts: &Options, only: Option<Family>) -> Result<Vec<PathBuf>> {
     let p = &opts.preset;
     anyhow::ensure!(p.pretrain.is_some(), "preset {} has no [pretrain] section", p.name);
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let hands = HandModels::builtin()?;
     let data_root = opts.out.join("data");
     let val = val_set(p, &data_root)?;
-    let pre = pretraining(opts, &hands, &data_root, &val, Vec::new())?;
+    let pre = pretraining(opts, &hands, &data_root, &val, Vec::new(), only)?;
     let dir = opts.out.join("pretrained");
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut written = Vec::new();
-    for (((_, name), (_, checkpoint)), result) in FAMILIES.iter().zip(&pre.weights).zip(&pre.results) {
+    for ((family, checkpoint), result) in pre.weights.iter().zip(&pre.results) {
+        let name = family.name();
         let tensors = tch::Tensor::read_safetensors(checkpoint).with_context(|| format!("reading {}", checkpoint.display()))?;
         let backbone: Vec<(String, tch::Tensor)> = tensors.into_iter().filter(|(k, _)| k.starts_with("backbone.")).collect();
         anyhow::ensure!(!backbone.is_empty(), "{} holds no backbone.* tensors", checkpoint.display());
@@ -346,7 +363,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let eval_opts = EvalOptions { batch_size: 32, rescale_factor: 2.0 };
 
     // 2. The backbones' starting weights: shipped ones, or a pretraining run per family.
-    let pre = pretraining(opts, &hands, &data_root, &val, shipped)?;
+    let pre = pretraining(opts, &hands, &data_root, &val, shipped, None)?;
     let (pretraining, pretrained, reused_pretraining) = (pre.results, pre.weights, pre.reused);
 
     // 3. The cells.

@@ -30,6 +30,9 @@ struct Args {
     /// write OUT/pretrained/{resnet,vit}.{safetensors,json}, the files a preset ships.
     #[arg(long)]
     pretrain_only: bool,
+    /// With --pretrain-only: only this backbone family (resnet or vit).
+    #[arg(long, requires = "pretrain_only", value_parser = ["resnet", "vit"])]
+    family: Option<String>,
 }
 
 fn main() -> Result<()> {
@@ -47,7 +50,8 @@ fn main() -> Result<()> {
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
     let opts = ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit };
     if args.pretrain_only {
-        for path in ablate::grid::pretrain_only(&opts)? {
+        let only = args.family.as_deref().map(|f| ablate::grid::Family::parse(f).expect("clap checked the family"));
+        for path in ablate::grid::pretrain_only(&opts, only)? {
             println!("{}", path.display());
         }
         return Ok(());
