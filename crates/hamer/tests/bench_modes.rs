@@ -93,7 +93,7 @@ fn synth_loader_and_train_modes_print_a_row_each() {
         "--mode",
         "train",
         "--train-presets",
-        "tiny",
+        "tiny,cpu_resnet",
         "--batch-sizes",
         "2",
         "--steps",
@@ -115,6 +115,10 @@ fn synth_loader_and_train_modes_print_a_row_each() {
             && (samples_per_s / steps_per_s - 2.0).abs() < 0.05,
         "{cells:?}"
     );
+    // A preset whose learning-rate warm-up is longer than the timed steps still runs.
+    let cells = row(&train, "cpu_resnet");
+    assert_eq!((cells[2].as_str(), cells[4].as_str()), ("128", "2"), "{cells:?}");
+    positive(&cells[5]);
 }
 
 #[test]

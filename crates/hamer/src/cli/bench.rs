@@ -390,13 +390,17 @@ fn train_steps(args: &BenchArgs) -> anyhow::Result<()> {
             .sum();
         let backbone = match base.model.backbone.resolve() {
             vit::BackboneConfig::Vit(c) => {
-                format!("ViT d{} w{} h{}", c.depth, c.embed_dim, c.num_heads)
+                let hybrid = c.hybrid.as_ref().map(|h| format!(" on ResNet {:?} w{}", h.layers, h.width)).unwrap_or_default();
+                format!("ViT d{} w{} h{}{hybrid}", c.depth, c.embed_dim, c.num_heads)
             }
             vit::BackboneConfig::Resnet(c) => format!("ResNet {:?} w{}", c.layers, c.width),
         };
         for &b in &batch_sizes {
             let mut cfg = base.clone();
             cfg.schedule.steps = 1 + args.steps;
+            // The learning-rate schedule does not change a step's cost; a preset's warm-up
+            // longer than the timed steps would be refused by validation.
+            cfg.schedule.warmup_steps = 0;
             cfg.schedule.batch_size = b as usize;
             cfg.schedule.log_every = 1;
             cfg.schedule.eval_every = 0;
