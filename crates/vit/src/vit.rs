@@ -14,6 +14,10 @@
 //! `blocks.{i}.norm1`, `blocks.{i}.attn.qkv`, `blocks.{i}.attn.proj`, `blocks.{i}.norm2`,
 //! `blocks.{i}.mlp.fc1`, `blocks.{i}.mlp.fc2`, `last_norm`).
 //!
+//! Not in HaMeR: an optional [`Hybrid`] patch embedding (a ResNet trunk under
+//! `patch_embed.backbone`, then a 1x1 `patch_embed.proj`), the ViT family of the CPU
+//! ablation, where a plain ViT trained from scratch does not learn.
+//!
 //! ```
 //! use tch::{nn, nn::ModuleT, Device, Kind, Tensor};
 //! use vit::vit::{Config, VisionTransformer};

@@ -83,7 +83,7 @@ pub fn model_of(name: &str) -> Option<Config> {
 ///
 /// - `tiny`: 100 steps of batch 8 at lr 1e-3 (seconds on two cores);
 /// - `cpu_vit`, `cpu_resnet`, `small`, `small_resnet`: the schedule of the ablation's
-///   `cpu` preset (crates/ablate/presets/cpu.toml: 900 steps of batch 16, lr 1e-4 with
+///   `cpu` preset (crates/ablate/presets/cpu.toml: 1200 steps of batch 16, lr 1e-4 with
 ///   100 warm-up steps and a cosine decay to 5 %, weight decay 1e-4, gradient clip 1);
 ///   `cpu_vit` and `cpu_resnet` start their backbones from the shipped 2D keypoint
 ///   pretraining (`crates/hamer/pretrained/`, what the ablation's cells start from),
@@ -112,7 +112,7 @@ pub fn train_preset(name: &str) -> Option<TrainConfig> {
     let schedule = match name {
         "tiny" => constant(100, 8, 1e-3, 50, 0, 10),
         "hamer" | "hamer_resnet50" => constant(100_000, 32, 1e-5, 1000, 5000, 100),
-        _ => Schedule { warmup_steps: 100, decay: LrDecay::Cosine, min_lr_ratio: 0.05, ..constant(900, 16, 1e-4, 100, 200, 10) },
+        _ => Schedule { warmup_steps: 100, decay: LrDecay::Cosine, min_lr_ratio: 0.05, ..constant(1200, 16, 1e-4, 100, 200, 10) },
     };
     let backbone_init = matches!(name, "cpu_vit" | "cpu_resnet").then(|| shipped_backbone(name));
     Some(TrainConfig {
