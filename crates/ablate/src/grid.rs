@@ -28,24 +28,20 @@ pub const ROWS: [(&str, Family, Scale); 4] = [
     ("HaMeR", Family::Vit, Scale::Large),
 ];
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A backbone family; `--family resnet|vit` on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Family {
     Resnet,
     Vit,
 }
 
 impl Family {
-    /// `resnet` / `vit`, as in file names and `--family`.
+    /// `resnet` / `vit`, as in stage folders, shipped file names and `--family`.
     pub fn name(self) -> &'static str {
         match self {
             Self::Resnet => "resnet",
             Self::Vit => "vit",
         }
-    }
-
-    /// The family called `name` ([`Family::name`]).
-    pub fn parse(name: &str) -> Option<Self> {
-        [Self::Resnet, Self::Vit].into_iter().find(|f| f.name() == name)
     }
 }
 
@@ -213,14 +209,15 @@ pub struct ShippedRecord {
     pub result: PretrainResult,
 }
 
-const FAMILIES: [(Family, &str); 2] = [(Family::Resnet, "resnet"), (Family::Vit, "vit")];
+const FAMILIES: [Family; 2] = [Family::Resnet, Family::Vit];
 
 /// The preset's shipped weights and their records (ResNet, ViT), checked: both
 /// files there, the record readable and made for the preset's backbone.
 fn shipped_records(p: &Preset) -> Result<Vec<(PathBuf, ShippedRecord)>> {
     let Some(files) = p.shipped_weights() else { return Ok(Vec::new()) };
     let mut out = Vec::new();
-    for ((family, name), path) in FAMILIES.into_iter().zip(files) {
+    for (family, path) in FAMILIES.into_iter().zip(files) {
+        let name = family.name();
         let backbone = backbone_of(p, family);
         let record_path = path.with_extension("json");
         let missing = |what: &Path| {
@@ -252,7 +249,8 @@ fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Samp
     let mut out = Pretrained { results: Vec::new(), weights: Vec::new(), reused: Vec::new() };
     let Some(pre_cfg) = p.pretrain_set() else { return Ok(out) };
     if !shipped.is_empty() {
-        for ((family, name), (path, record)) in FAMILIES.into_iter().zip(shipped) {
+        for (family, (path, record)) in FAMILIES.into_iter().zip(shipped) {
+            let name = family.name();
             say(format!(
                 "pretraining {name}: shipped weights {} ({} steps on {} samples at commit {}, 2D PCK@0.1 {})",
                 path.display(),
@@ -267,7 +265,8 @@ fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Samp
         return Ok(out);
     }
     let pre_set = Arc::new(dataset(data_root, "pretrain", &pre_cfg)?);
-    for (family, name) in FAMILIES.into_iter().filter(|(f, _)| only.is_none_or(|o| o == *f)) {
+    for family in FAMILIES.into_iter().filter(|f| only.is_none_or(|o| o == *f)) {
+        let name = family.name();
         let backbone = backbone_of(p, family);
         let cfg = p.pretrain_config(backbone).expect("pretrain section present");
         let hash = store::config_hash(&(&cfg, &pre_cfg))?;

@@ -31,8 +31,8 @@ struct Args {
     #[arg(long)]
     pretrain_only: bool,
     /// With --pretrain-only: only this backbone family (resnet or vit).
-    #[arg(long, requires = "pretrain_only", value_parser = ["resnet", "vit"])]
-    family: Option<String>,
+    #[arg(long, requires = "pretrain_only", value_enum)]
+    family: Option<ablate::grid::Family>,
 }
 
 fn main() -> Result<()> {
@@ -50,8 +50,7 @@ fn main() -> Result<()> {
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
     let opts = ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit };
     if args.pretrain_only {
-        let only = args.family.as_deref().map(|f| ablate::grid::Family::parse(f).expect("clap checked the family"));
-        for path in ablate::grid::pretrain_only(&opts, only)? {
+        for path in ablate::grid::pretrain_only(&opts, args.family)? {
             println!("{}", path.display());
         }
         return Ok(());
