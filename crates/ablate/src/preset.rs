@@ -41,6 +41,9 @@ pub struct Preset {
     /// Crop-camera focal length in pixels for an `image_size` crop (5000 for 256).
     pub focal_length: f64,
     pub adversarial: bool,
+    /// The cells' augmentation (default: HaMeR's factors).
+    #[serde(default = "AugmentConfig::hamer")]
+    pub augment: AugmentConfig,
     pub schedule: Schedule,
     /// 2D keypoint pretraining of each backbone family before the cells (the stand-in
     /// for the ViTPose / ImageNet weights the paper's backbones start from); absent:
@@ -71,6 +74,9 @@ pub struct Pretrain {
     /// cells start from these files and the stage does not run.
     #[serde(default)]
     pub weights: Option<ShippedWeights>,
+    /// The pretraining runs' augmentation (default: HaMeR's factors).
+    #[serde(default = "AugmentConfig::hamer")]
+    pub augment: AugmentConfig,
     pub schedule: Schedule,
 }
 
@@ -125,6 +131,13 @@ impl Preset {
         if !(p.small_fraction > 0.0 && p.small_fraction <= 1.0) || p.train_count == 0 || p.test_count == 0 || p.pretrain.as_ref().is_some_and(|pre| pre.count == 0) {
             return Err(PresetError::Parse { source_name: source, message: "small_fraction must be in (0, 1] and the sample counts positive".into() });
         }
+        // Every cell's and pretraining run's config is checked before anything is generated.
+        for backbone in [&p.resnet, &p.vit] {
+            let cells = [p.train_config(backbone, p.small_fraction), p.train_config(backbone, 1.0)];
+            for cfg in cells.iter().chain(p.pretrain_config(backbone).as_ref()) {
+                cfg.validate(&source).map_err(|e| PresetError::Parse { source_name: source.clone(), message: e.to_string() })?;
+            }
+        }
         Ok(p)
     }
 
@@ -153,6 +166,7 @@ impl Preset {
         cfg.objective = Objective::Keypoints2d;
         cfg.adversarial = false;
         cfg.schedule = pre.schedule.clone();
+        cfg.augment = pre.augment.clone();
         Some(cfg)
     }
 
@@ -165,7 +179,7 @@ impl Preset {
             model: ModelConfig { backbone: backbone.clone(), head: self.head.clone(), focal_length: self.focal_length, image_size: i64::from(self.image_size) },
             schedule: self.schedule.clone(),
             loss: LossWeights::hamer(),
-            augment: AugmentConfig::hamer(),
+            augment: self.augment.clone(),
             rescale_factor: 2.0,
             data_fraction,
             adversarial: self.adversarial,
@@ -207,11 +221,30 @@ mod tests {
             }
         }
         assert!(matches!(Preset::load("huge"), Err(PresetError::Unknown(_))));
+        // The paper preset trains with HaMeR's augmentation; every preset's pretraining
+        // does too (the shipped backbones were made with it).
+        let paper = Preset::load("paper").unwrap();
+        assert_eq!(paper.train_config(&paper.vit, 1.0).augment, AugmentConfig::hamer());
+        for name in ["smoke", "cpu", "paper"] {
+            let p = Preset::load(name).unwrap();
+            if let Some(cfg) = p.pretrain_config(&p.resnet) {
+                assert_eq!(cfg.augment, AugmentConfig::hamer(), "{name}");
+            }
+        }
         // The cpu preset ships both backbones, named without `..` detours.
         let [resnet, vit] = Preset::load("cpu").unwrap().shipped_weights().unwrap();
         for f in [&resnet, &vit] {
             assert!(f.is_file() && !f.components().any(|c| c == std::path::Component::ParentDir), "{}", f.display());
         }
+        // A bad number in a preset file is named at load time.
+        let dir = std::env::temp_dir().join(format!("ablate-preset-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bad = dir.join("bad.toml");
+        let text = include_str!("../presets/smoke.toml").replacen("[schedule]", "augment = { scale_factor = 0.3, rot_factor_deg = 30.0, rot_aug_rate = 1.5, trans_factor = 0.02, trans_aug_rate = 0.5, color_scale = 0.2, flip_aug_rate = 0.0 }\n\n[schedule]", 1);
+        std::fs::write(&bad, text).unwrap();
+        let err = Preset::load(bad.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("rot_aug_rate") && err.contains("bad.toml"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
         assert_eq!(lexical(Path::new("a/./b/../../c/../d")), Path::new("d"));
         assert_eq!(lexical(Path::new("../x/..")), Path::new(".."));
     }

@@ -97,6 +97,20 @@ pub struct Schedule {
     /// With cosine decay, the learning rate at the last step as a fraction of `lr`.
     #[serde(default)]
     pub min_lr_ratio: f64,
+    /// The backbone's learning rate as a fraction of `lr` (the head, the discriminator and
+    /// a keypoint run's heatmap head take `lr` itself); 0 freezes the backbone. Left out of
+    /// the TOML when 1, so configs written before it existed keep their hashes.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub backbone_lr_ratio: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)]
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
 }
 
 /// Learning-rate shape after the warm-up.
@@ -186,6 +200,9 @@ impl TrainConfig {
         if !(s.min_lr_ratio.is_finite() && (0.0..=1.0).contains(&s.min_lr_ratio)) {
             return bad(format!("schedule.min_lr_ratio must be in [0, 1], got {}", s.min_lr_ratio));
         }
+        if !(s.backbone_lr_ratio.is_finite() && (0.0..=1.0).contains(&s.backbone_lr_ratio)) {
+            return bad(format!("schedule.backbone_lr_ratio must be in [0, 1], got {}", s.backbone_lr_ratio));
+        }
         if s.warmup_steps >= s.steps && s.warmup_steps > 0 {
             return bad(format!("schedule.warmup_steps ({}) must be smaller than schedule.steps ({})", s.warmup_steps, s.steps));
         }
@@ -195,6 +212,7 @@ impl TrainConfig {
         if !(self.rescale_factor.is_finite() && self.rescale_factor > 0.0) {
             return bad(format!("rescale_factor must be positive, got {}", self.rescale_factor));
         }
+        self.augment.validate().or_else(bad)?;
         self.model.validate()?;
         Ok(())
     }
@@ -241,6 +259,8 @@ struct AdamW {
     exp_avg: Vec<Tensor>,
     exp_avg_sq: Vec<Tensor>,
     steps: Vec<i64>,
+    /// Each parameter's learning rate as a multiple of `lr` (its group's ratio).
+    lr_scale: Vec<f64>,
     lr: f64,
     weight_decay: f64,
 }
@@ -250,14 +270,17 @@ const BETA2: f64 = 0.999;
 const EPS: f64 = 1e-8;
 
 impl AdamW {
-    fn new(vars: &HashMap<String, Tensor>, lr: f64, weight_decay: f64) -> Self {
+    /// Parameters whose name passes `slow` learn at `lr * slow_ratio` (a second parameter
+    /// group, as `torch.optim.AdamW([{...}, {..., "lr": ...}])`).
+    fn new(vars: &HashMap<String, Tensor>, lr: f64, weight_decay: f64, slow: &dyn Fn(&str) -> bool, slow_ratio: f64) -> Self {
         let mut names: Vec<String> = vars.iter().filter(|(_, t)| t.requires_grad()).map(|(k, _)| k.clone()).collect();
         names.sort();
+        let lr_scale = names.iter().map(|n| if slow(n) { slow_ratio } else { 1.0 }).collect();
         let params: Vec<Tensor> = names.iter().map(|n| vars[n].shallow_clone()).collect();
         let exp_avg = params.iter().map(Tensor::zeros_like).collect();
         let exp_avg_sq = params.iter().map(Tensor::zeros_like).collect();
         let steps = vec![0; names.len()];
-        Self { names, params, exp_avg, exp_avg_sq, steps, lr, weight_decay }
+        Self { names, params, exp_avg, exp_avg_sq, steps, lr_scale, lr, weight_decay }
     }
 
     fn zero_grad(&mut self) {
@@ -298,8 +321,9 @@ impl AdamW {
                 let g = if scale != 1.0 { &g * scale } else { g };
                 self.steps[i] += 1;
                 let t = self.steps[i] as f64;
+                let lr = self.lr * self.lr_scale[i];
                 let p = &mut self.params[i];
-                let _ = p.g_mul_scalar_(1.0 - self.lr * self.weight_decay);
+                let _ = p.g_mul_scalar_(1.0 - lr * self.weight_decay);
                 let m = &mut self.exp_avg[i];
                 let _ = m.g_mul_scalar_(BETA1).g_add_(&(&g * (1.0 - BETA1)));
                 let v = &mut self.exp_avg_sq[i];
@@ -307,7 +331,7 @@ impl AdamW {
                 let bias1 = 1.0 - BETA1.powf(t);
                 let bias2 = 1.0 - BETA2.powf(t);
                 let denom = (&*v / bias2).sqrt() + EPS;
-                let update = &*m / denom * (self.lr / bias1);
+                let update = &*m / denom * (lr / bias1);
                 let _ = p.g_sub_(&update);
             }
         });
@@ -382,6 +406,11 @@ fn read_tensor(st: &safetensors::SafeTensors<'_>, name: &str) -> std::result::Re
         safetensors::Dtype::I64 => Tensor::from_slice(&view.data().chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes"))).collect::<Vec<_>>()).view(shape.as_slice()),
         other => return Err(format!("{name}: unexpected dtype {other:?}")),
     })
+}
+
+/// The backbone's parameters (the group `Schedule::backbone_lr_ratio` scales).
+fn is_backbone(name: &str) -> bool {
+    name.starts_with("backbone.")
 }
 
 /// Copies the `backbone.*` tensors of the checkpoint at `path` into `model`; every
@@ -646,11 +675,12 @@ pub fn train(
     // the backbone and its heatmap head only.
     let keypoint_head = keypoints_only.then(|| KeypointHead::new(&model));
     for (name, mut t) in model.var_store().variables() {
-        if name.starts_with("mano_head.init_") || (keypoints_only && name.starts_with("mano_head.")) {
+        let frozen_backbone = cfg.schedule.backbone_lr_ratio == 0.0 && is_backbone(&name);
+        if name.starts_with("mano_head.init_") || (keypoints_only && name.starts_with("mano_head.")) || frozen_backbone {
             let _ = t.requires_grad_(false);
         }
     }
-    let mut opt = AdamW::new(&model.var_store().variables(), cfg.schedule.lr, cfg.schedule.weight_decay);
+    let mut opt = AdamW::new(&model.var_store().variables(), cfg.schedule.lr, cfg.schedule.weight_decay, &is_backbone, cfg.schedule.backbone_lr_ratio);
 
     let mut start = 0;
     let mut curves = Curves::default();
@@ -852,7 +882,7 @@ mod tests {
     use super::*;
 
     fn schedule(decay: LrDecay, warmup_steps: usize) -> Schedule {
-        Schedule { steps: 100, batch_size: 8, lr: 1e-3, weight_decay: 0.0, grad_clip: 0.0, checkpoint_every: 10, eval_every: 0, log_every: 1, warmup_steps, decay, min_lr_ratio: 0.1 }
+        Schedule { steps: 100, batch_size: 8, lr: 1e-3, weight_decay: 0.0, grad_clip: 0.0, checkpoint_every: 10, eval_every: 0, log_every: 1, warmup_steps, decay, min_lr_ratio: 0.1, backbone_lr_ratio: 1.0 }
     }
 
     #[test]

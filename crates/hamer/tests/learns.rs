@@ -30,7 +30,7 @@ fn cpu_resnet() -> TrainConfig {
         backbone_init: Some(shipped_backbone()),
         seed: 0,
         model: Config { backbone: BackboneSpec::Resnet(resnet), head: HeadSpec::Preset(HeadPreset::Small), focal_length: 2500.0, image_size: 128 },
-        schedule: Schedule { steps: STEPS, batch_size: 16, lr: 1e-4, weight_decay: 1e-4, grad_clip: 1.0, checkpoint_every: 100, eval_every: 0, log_every: 1, warmup_steps: 50, decay: LrDecay::Cosine, min_lr_ratio: 0.05 },
+        schedule: Schedule { steps: STEPS, batch_size: 16, lr: 1e-4, weight_decay: 1e-4, grad_clip: 1.0, checkpoint_every: 100, eval_every: 0, log_every: 1, warmup_steps: 50, decay: LrDecay::Cosine, min_lr_ratio: 0.05, backbone_lr_ratio: 1.0 },
         loss: LossWeights::hamer(),
         augment: AugmentConfig::hamer(),
         rescale_factor: 2.0,

@@ -25,7 +25,7 @@ fn config(steps: usize) -> TrainConfig {
         backbone_init: None,
         seed: 3,
         model: Config { backbone: BackboneSpec::Vit(vit), head: HeadSpec::Preset(HeadPreset::Tiny), focal_length: 2500.0, image_size: 128 },
-        schedule: Schedule { steps, batch_size: 8, lr: 1e-3, weight_decay: 1e-4, grad_clip: 1.0, checkpoint_every: 10, eval_every: 0, log_every: 1, warmup_steps: 0, decay: LrDecay::Constant, min_lr_ratio: 0.0 },
+        schedule: Schedule { steps, batch_size: 8, lr: 1e-3, weight_decay: 1e-4, grad_clip: 1.0, checkpoint_every: 10, eval_every: 0, log_every: 1, warmup_steps: 0, decay: LrDecay::Constant, min_lr_ratio: 0.0, backbone_lr_ratio: 1.0 },
         loss: LossWeights::hamer(),
         augment: AugmentConfig::hamer(),
         rescale_factor: 2.0,
@@ -158,6 +158,36 @@ fn keypoint_pretraining_learns_and_initialises_a_hamer_run() {
         let diff = v.iter().zip(w).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
         assert!(diff < 1e-6, "{k} differs by {diff}");
     }
+
+    // `backbone_lr_ratio`: 0 freezes the backbone while the head learns; 0.1 moves the
+    // backbone by about a tenth of what the full learning rate does (Adam's first steps
+    // move each weight by about lr).
+    let moved = |ratio: f64, name: &str| {
+        let mut cfg = config(3);
+        cfg.backbone_init = Some(run.model());
+        cfg.schedule.backbone_lr_ratio = ratio;
+        tch::manual_seed(2);
+        let dir = RunDir::new(tmp.join(name));
+        train(&cfg, &hands, samples.clone(), &[], &dir, &opts).unwrap();
+        let w = weights(&dir.model());
+        let max_change = |prefix: &str| {
+            let mut m = 0f32;
+            for (k, v) in w.iter().filter(|(k, _)| k.starts_with(prefix)) {
+                if let Some((_, p)) = pre_weights.iter().find(|(kk, _)| kk == k) {
+                    m = m.max(v.iter().zip(p).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max));
+                }
+            }
+            m
+        };
+        max_change("backbone.")
+    };
+    let (frozen, tenth, full) = (moved(0.0, "frozen"), moved(0.1, "tenth"), moved(1.0, "full"));
+    assert_eq!(frozen, 0.0, "a frozen backbone changed");
+    assert!(full > 1e-4 && tenth > 0.02 * full && tenth < 0.5 * full, "backbone changes: 0.1 -> {tenth}, 1.0 -> {full}");
+    let mut bad_cfg = config(3);
+    bad_cfg.schedule.backbone_lr_ratio = 1.5;
+    let err = train(&bad_cfg, &hands, samples.clone(), &[], &RunDir::new(tmp.join("ratio")), &opts).unwrap_err().to_string();
+    assert!(err.contains("backbone_lr_ratio"), "{err}");
 
     // A checkpoint without the backbone is refused with the key named.
     let bad = tmp.join("bad.safetensors");

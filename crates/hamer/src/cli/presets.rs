@@ -92,8 +92,9 @@ pub fn model_of(name: &str) -> Option<Config> {
 ///   1e-4) on the full-size models; steps and batch size are a starting point for
 ///   one GPU, not the paper's multi-GPU run.
 ///
-/// All use the paper's loss weights and augmentation, box padding 2.0, all of the
-/// data, and the adversarial term.
+/// All use the paper's loss weights and augmentation (the ablation's cpu cells turn the
+/// augmentation off, see cpu.toml), box padding 2.0, all of the data, and the
+/// adversarial term.
 pub fn train_preset(name: &str) -> Option<TrainConfig> {
     let model = model_of(name)?;
     let constant = |steps, batch_size, lr, checkpoint_every, eval_every, log_every| Schedule {
@@ -108,6 +109,7 @@ pub fn train_preset(name: &str) -> Option<TrainConfig> {
         warmup_steps: 0,
         decay: LrDecay::Constant,
         min_lr_ratio: 0.0,
+        backbone_lr_ratio: 1.0,
     };
     let schedule = match name {
         "tiny" => constant(100, 8, 1e-3, 50, 0, 10),

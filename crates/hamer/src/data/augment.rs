@@ -50,6 +50,28 @@ impl AugmentConfig {
     pub const fn none() -> Self {
         Self { scale_factor: 0.0, rot_factor_deg: 0.0, rot_aug_rate: 0.0, trans_factor: 0.0, trans_aug_rate: 0.0, color_scale: 0.0, flip_aug_rate: 0.0 }
     }
+
+    /// Checks the numbers: factors finite and non-negative, rates in [0, 1]; the error
+    /// names the first field that is not.
+    pub fn validate(&self) -> Result<(), String> {
+        let factors = [("scale_factor", self.scale_factor), ("rot_factor_deg", self.rot_factor_deg), ("trans_factor", self.trans_factor), ("color_scale", self.color_scale)];
+        for (name, v) in factors {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("augment.{name} must be finite and >= 0, got {v}"));
+            }
+        }
+        let rates = [("rot_aug_rate", self.rot_aug_rate), ("trans_aug_rate", self.trans_aug_rate), ("flip_aug_rate", self.flip_aug_rate)];
+        for (name, v) in rates {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("augment.{name} must be in [0, 1], got {v}"));
+            }
+        }
+        // The scale draw is 1 + clip(N(0,1), -1, 1) * scale_factor: at 1 or more a crop can shrink to nothing.
+        if self.scale_factor >= 1.0 {
+            return Err(format!("augment.scale_factor must be below 1, got {}", self.scale_factor));
+        }
+        Ok(())
+    }
 }
 
 /// The drawn perturbation of one crop.
@@ -305,6 +327,20 @@ mod tests {
         let idx = 20 * 64 + 40;
         let bright = (255.0 - 0.485 * 255.0) / (0.229 * 255.0);
         assert!((c.pixels[idx] - bright).abs() < 1e-4);
+    }
+
+    #[test]
+    fn validation_names_the_bad_factor() {
+        assert!(AugmentConfig::hamer().validate().is_ok() && AugmentConfig::none().validate().is_ok());
+        for (cfg, field) in [
+            (AugmentConfig { rot_aug_rate: 1.5, ..AugmentConfig::hamer() }, "rot_aug_rate"),
+            (AugmentConfig { color_scale: -0.1, ..AugmentConfig::hamer() }, "color_scale"),
+            (AugmentConfig { trans_factor: f32::NAN, ..AugmentConfig::hamer() }, "trans_factor"),
+            (AugmentConfig { scale_factor: 1.0, ..AugmentConfig::hamer() }, "scale_factor"),
+        ] {
+            let err = cfg.validate().unwrap_err();
+            assert!(err.contains(field), "{err}");
+        }
     }
 
     #[test]
