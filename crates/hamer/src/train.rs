@@ -22,10 +22,14 @@
 //! - `metrics.jsonl`: one JSON object per logged step (loss terms, samples/s)
 //!   and per validation (PCK).
 //!
-//! Batches are a pure function of `(seed, step)` ([`crate::data::loader`]), so
-//! a run resumed from its last checkpoint continues exactly as the
-//! uninterrupted run would have; a killed run loses at most one checkpoint
-//! interval.
+//! Batches are a pure function of `(seed, step)` ([`crate::data::loader`]), and
+//! libtorch's generator (initialisation, drop-path, dropout) is seeded from the
+//! config's seed before the model is built and from `(seed, step)` before every
+//! step, so a run resumed from its last checkpoint continues exactly as the
+//! uninterrupted run would have, and a run's result does not depend on what the
+//! process ran before it; a killed run loses at most one checkpoint interval.
+//! (The generator is global to the process: two runs must not train at once in
+//! one process.)
 use std::collections::HashMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -408,6 +412,14 @@ fn read_tensor(st: &safetensors::SafeTensors<'_>, name: &str) -> std::result::Re
     })
 }
 
+/// The seed of libtorch's generator for the update at `step` (splitmix64 of seed and step).
+fn step_seed(seed: u64, step: usize) -> i64 {
+    let mut z = seed.wrapping_add((step as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((z ^ (z >> 31)) >> 1) as i64
+}
+
 /// The backbone's parameters (the group `Schedule::backbone_lr_ratio` scales).
 fn is_backbone(name: &str) -> bool {
     name.starts_with("backbone.")
@@ -660,6 +672,7 @@ pub fn train(
     let mano_model = hands.right();
     let keypoints_only = cfg.objective == Objective::Keypoints2d;
     let adversarial = cfg.adversarial && !keypoints_only;
+    tch::manual_seed(cfg.seed as i64);
     let mut model = if adversarial { Hamer::with_discriminator(&cfg.model, mano_model, opts.device)? } else { Hamer::new(&cfg.model, mano_model, opts.device)? };
     let (pose, shape, cam) = mean_params(mano_model, &train, &indices, cfg.rescale_factor);
     model.head().set_mean_params(&pose, &shape, &cam)?;
@@ -735,6 +748,7 @@ pub fn train(
         }
     };
     for step in start..end {
+        tch::manual_seed(step_seed(cfg.seed, step));
         let batch = loader.next_batch().ok_or_else(|| TrainError::Io { path: run.dir.clone(), message: "the data loader stopped early".into() })?;
         debug_assert_eq!(batch.step, step);
         let bt = to_tensors(&batch, opts.device);

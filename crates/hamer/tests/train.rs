@@ -20,6 +20,8 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 fn config(steps: usize) -> TrainConfig {
     let mut vit = vit::vit::Config::tiny();
     vit.img_size = [128, 96];
+    // Drop-path draws from libtorch's generator: the resume check covers them.
+    vit.drop_path_rate = 0.1;
     TrainConfig {
         objective: Default::default(),
         backbone_init: None,
@@ -82,12 +84,15 @@ fn loss_falls_baseline_is_beaten_and_resume_is_exact() {
     let (p_trained, p_base) = (pck(&trained), pck(&baseline));
     assert!(p_trained > 2.0 * p_base + 0.05, "trained PCK@0.1 {p_trained:.3} vs mean-pose {p_base:.3}");
 
-    // Stopped at step 40 (a checkpoint), then resumed.
-    tch::manual_seed(1);
+    // Stopped at step 40 (a checkpoint), then resumed, with libtorch's generator in
+    // another state before each part (as in a process that ran other work first): the
+    // run seeds it itself, so initialisation and drop-path draws do not depend on that.
+    tch::manual_seed(99);
     let split = RunDir::new(tmp.join("split"));
     let half = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { stop_after: Some(40), ..opts.clone() }).unwrap();
     assert_eq!(half.steps, 40);
     assert!(!split.model().exists(), "an unfinished run must not write the final weights");
+    let _ = tch::Tensor::randn([1000], (tch::Kind::Float, Device::Cpu));
     let resumed = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { resume: true, ..opts.clone() }).unwrap();
     assert_eq!((resumed.resumed_from, resumed.steps, resumed.steps_run), (Some(40), 80, 40));
     assert_eq!(resumed.loss_curve.len(), 80);

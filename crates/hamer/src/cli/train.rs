@@ -173,7 +173,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             run.last().display()
         );
     }
-    tch::manual_seed(cfg.seed as i64);
+    // `train` seeds libtorch's generator from the config's seed itself.
     let opts = RunOptions {
         device,
         resume: args.resume,
