@@ -102,8 +102,9 @@ pub struct Schedule {
     #[serde(default)]
     pub min_lr_ratio: f64,
     /// The backbone's learning rate as a fraction of `lr` (the head, the discriminator and
-    /// a keypoint run's heatmap head take `lr` itself); 0 freezes the backbone. Left out of
-    /// the TOML when 1, so configs written before it existed keep their hashes.
+    /// a keypoint run's heatmap head take `lr` itself); 0 freezes the backbone's parameters
+    /// (a ResNet's batch-norm statistics still follow the batches in training mode). Left
+    /// out of the TOML when 1, so configs written before it existed keep their hashes.
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub backbone_lr_ratio: f64,
 }
