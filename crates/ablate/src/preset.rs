@@ -131,10 +131,10 @@ impl Preset {
         if !(p.small_fraction > 0.0 && p.small_fraction <= 1.0) || p.train_count == 0 || p.test_count == 0 || p.pretrain.as_ref().is_some_and(|pre| pre.count == 0) {
             return Err(PresetError::Parse { source_name: source, message: "small_fraction must be in (0, 1] and the sample counts positive".into() });
         }
-        // Every cell's and pretraining run's config is checked before anything is generated.
+        // Every cell's and pretraining run's config is checked before anything is generated
+        // (a family's two cells differ only in their data fraction, checked above).
         for backbone in [&p.resnet, &p.vit] {
-            let cells = [p.train_config(backbone, p.small_fraction), p.train_config(backbone, 1.0)];
-            for cfg in cells.iter().chain(p.pretrain_config(backbone).as_ref()) {
+            for cfg in std::iter::once(p.train_config(backbone, p.small_fraction)).chain(p.pretrain_config(backbone)) {
                 cfg.validate(&source).map_err(|e| PresetError::Parse { source_name: source.clone(), message: e.to_string() })?;
             }
         }

@@ -413,12 +413,11 @@ fn read_tensor(st: &safetensors::SafeTensors<'_>, name: &str) -> std::result::Re
     })
 }
 
-/// The seed of libtorch's generator for the update at `step` (splitmix64 of seed and step).
+/// The seed of libtorch's generator for the update at `step`: output `step` of a
+/// SplitMix64 stream started at the run's seed, made non-negative.
 fn step_seed(seed: u64, step: usize) -> i64 {
-    let mut z = seed.wrapping_add((step as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    ((z ^ (z >> 31)) >> 1) as i64
+    use crate::data::rng::{splitmix64, GOLDEN_GAMMA};
+    (splitmix64(seed.wrapping_add((step as u64).wrapping_mul(GOLDEN_GAMMA))) >> 1) as i64
 }
 
 /// The backbone's parameters (the group `Schedule::backbone_lr_ratio` scales).

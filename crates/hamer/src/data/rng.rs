@@ -18,9 +18,13 @@ pub enum Stream {
     Render = 7,
 }
 
+/// SplitMix64's increment (2^64 / golden ratio): the generator's k-th output from
+/// state `s` is `splitmix64(s + k * GOLDEN_GAMMA)`.
+pub const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
 /// SplitMix64's finaliser: a bijective 64-bit mix with good avalanche.
 pub const fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = z.wrapping_add(GOLDEN_GAMMA);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
