@@ -12,13 +12,14 @@ use hamer::data::store;
 use hamer::data::synth::{Domain, DomainShare, HandModels, SynthConfig};
 use hamer::evaluate::{evaluate, EvalOptions};
 use hamer::model::{BackboneSpec, Hamer};
-use hamer::train::{mean_pose_model, train, RunDir, RunOptions, TrainSummary};
+use hamer::train::{mean_pose_model, train, RunDir, RunOptions, TrainConfig, TrainSummary};
 use serde::{Deserialize, Serialize};
 use tch::Device;
 
+use crate::bootstrap::{self, Hits};
 use crate::curves::{self, Curves};
 use crate::preset::Preset;
-use crate::report::{CellResult, DomainPck, GridReport, PretrainResult, Studio3d};
+use crate::report::{CellResult, Comparison, DomainPck, GridReport, PretrainResult, Studio3d};
 
 /// The four rows of the paper's Table 5.
 pub const ROWS: [(&str, Family, Scale); 4] = [
@@ -60,6 +61,10 @@ pub struct Options {
     pub device: Device,
     pub progress: bool,
     pub commit: Option<String>,
+    /// What `--preset` was given (a name or a file), passed on to the cells' processes.
+    pub preset_source: String,
+    /// Set by another thread: the training in progress writes a resume checkpoint and stops.
+    pub stop: Option<Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// What a finished stage (pretraining run or cell) leaves in its `results.json`:
@@ -80,6 +85,13 @@ struct PretrainBody {
 struct CellBody {
     result: CellResult,
     curves: Curves,
+    /// Per test image of each wild domain, the keypoints within each PCK threshold (for
+    /// the bootstrap comparisons).
+    #[serde(default)]
+    hits: Vec<Hits>,
+    /// The hash of the test sets `result` and `hits` were measured on.
+    #[serde(default)]
+    tests: String,
 }
 
 /// A stage's run folder, `OUT/cells/<name>-<hash prefix>`.
@@ -140,20 +152,25 @@ fn dataset(root: &Path, name: &str, cfg: &SynthConfig) -> Result<Vec<Sample>> {
     Ok(store::read_all(&dir, &made.index)?)
 }
 
-/// The evaluation of one model on every test domain, as a report row.
-fn score(model: &Hamer, row: &str, backbone: &str, fraction: f64, tests: &[(Domain, Vec<Sample>)], opts: &EvalOptions) -> Result<(Vec<DomainPck>, Studio3d)> {
+/// The evaluation of one model on every test domain, as a report row, with its
+/// per-image hits on the wild domains.
+fn score(model: &Hamer, row: &str, backbone: &str, fraction: f64, tests: &[(Domain, Vec<Sample>)], opts: &EvalOptions) -> Result<(Vec<DomainPck>, Studio3d, Vec<Hits>)> {
     let mut wild = Vec::new();
+    let mut hits = Vec::new();
     let mut studio = Studio3d { pa_mpjpe_mm: None, pa_mpvpe_mm: None, f5: None, f15: None };
     for (domain, samples) in tests {
-        let r = evaluate(model, samples, opts).with_context(|| format!("evaluating {row} ({backbone}, fraction {fraction}) on {}", domain.name()))?.report;
+        let what = || format!("evaluating {row} ({backbone}, fraction {fraction}) on {}", domain.name());
+        let e = evaluate(model, samples, opts).with_context(what)?;
+        let r = e.report;
         if *domain == Domain::Studio {
             studio = Studio3d { pa_mpjpe_mm: r.freihand.pa_mpjpe_mm, pa_mpvpe_mm: r.freihand.pa_mpvpe_mm, f5: r.freihand.f5_aligned, f15: r.freihand.f15_aligned };
         } else {
             let p = |t: &hamer::eval::report::PckAtThresholds| [t.thr_0_05, t.thr_0_1, t.thr_0_15];
             wild.push(DomainPck { domain: domain.name().to_string(), all: p(&r.pck.all), visible: p(&r.pck.visible), occluded: p(&r.pck.occluded) });
+            hits.push(bootstrap::hits(domain.name(), samples, &e.predictions).with_context(what)?);
         }
     }
-    Ok((wild, studio))
+    Ok((wild, studio, hits))
 }
 
 fn backbone_name(spec: &BackboneSpec) -> String {
@@ -280,7 +297,7 @@ fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Samp
             _ => {
                 say(format!("pretraining {name}: {} on 2D keypoints of {} samples, {} steps{}", backbone_name(backbone), pre_set.len(), cfg.schedule.steps, if stage.resuming { " (resuming)" } else { "" }));
                 let t0 = Instant::now();
-                let summary = train(&cfg, hands, pre_set.clone(), val, &stage.run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
+                let summary = train(&cfg, hands, pre_set.clone(), val, &stage.run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None, stop: None })
                     .with_context(|| format!("pretraining {name}"))?;
                 let result = PretrainResult {
                     backbone: backbone_name(backbone),
@@ -340,100 +357,393 @@ pub fn pretrain_only(opts: &Options, only: Option<Family>) -> Result<Vec<PathBuf
     Ok(written)
 }
 
+/// The evaluation options of every cell and of the baseline.
+fn eval_options() -> EvalOptions {
+    EvalOptions { batch_size: 32, rescale_factor: 2.0 }
+}
+
+/// What the cells need: the datasets and their backbones' starting weights.
+struct Inputs {
+    hands: HandModels,
+    train_set: Arc<Vec<Sample>>,
+    val: Vec<Sample>,
+    tests: Vec<(Domain, Vec<Sample>)>,
+    /// The hash of the test sets' configs (what a cell's scores were measured on).
+    tests_hash: String,
+    pre: Pretrained,
+}
+
+/// Generates (or re-uses) the datasets (the training mixture, a validation set over
+/// the wild domains, one test set per domain) and runs (or re-uses) the pretraining.
+fn inputs(opts: &Options, shipped: Vec<(PathBuf, ShippedRecord)>) -> Result<Inputs> {
+    let p = &opts.preset;
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let hands = HandModels::builtin()?;
+    let data_root = opts.out.join("data");
+    let train_cfg = SynthConfig { spp: p.spp, ..SynthConfig::training(p.seed, p.train_count, p.image_size) };
+    let train_set = Arc::new(dataset(&data_root, "train", &train_cfg)?);
+    let val = val_set(p, &data_root)?;
+    let mut tests = Vec::new();
+    let mut test_cfgs = Vec::new();
+    for (i, domain) in Domain::ALL.into_iter().enumerate() {
+        let cfg = SynthConfig { spp: p.spp, ..SynthConfig::single(domain, p.seed + 2000 + i as u64, p.test_count, p.image_size) };
+        tests.push((domain, dataset(&data_root, &format!("test-{}", domain.name()), &cfg)?));
+        test_cfgs.push(cfg);
+    }
+    let tests_hash = store::config_hash(&test_cfgs)?;
+    let pre = pretraining(opts, &hands, &data_root, &val, shipped, None)?;
+    Ok(Inputs { hands, train_set, val, tests, tests_hash, pre })
+}
+
+/// Cell `k`'s (0-based, in [`ROWS`] order) training config and the hash it is cached by.
+fn cell_config(p: &Preset, pre: &Pretrained, k: usize) -> Result<(TrainConfig, String)> {
+    let (_, family, scale) = ROWS[k];
+    let fraction = match scale {
+        Scale::Small => p.small_fraction,
+        Scale::Large => 1.0,
+    };
+    let mut cfg = p.train_config(backbone_of(p, family), fraction);
+    cfg.backbone_init = pre.weights.iter().find(|(f, _)| *f == family).map(|(_, path)| path.clone());
+    // The weights' content is part of the cell's identity (shipped files can be remade in place).
+    let init_digest = cfg.backbone_init.as_deref().map(file_digest).transpose()?;
+    let hash = store::config_hash(&(&cfg, &init_digest))?;
+    Ok((cfg, hash))
+}
+
+/// The line that announces cell `k`.
+fn cell_banner(p: &Preset, k: usize, cfg: &TrainConfig, train_samples: usize, resuming: bool) -> String {
+    format!(
+        "cell {}/4 {}: {} on {:.0} % of {} samples, {} steps{}",
+        k + 1,
+        ROWS[k].0,
+        backbone_name(backbone_of(p, ROWS[k].1)),
+        100.0 * cfg.data_fraction,
+        train_samples,
+        cfg.schedule.steps,
+        if resuming { " (resuming)" } else { "" }
+    )
+}
+
+/// Trains (or continues) cell `k` in this process, scores it on the test sets and
+/// records it in its folder.
+fn train_cell(opts: &Options, inp: &Inputs, k: usize, cfg: &TrainConfig, hash: String, stage: &Stage<CellBody>) -> Result<CellBody> {
+    let row = ROWS[k].0;
+    let backbone = backbone_name(&cfg.model.backbone);
+    let t0 = Instant::now();
+    let run_opts = RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None, stop: opts.stop.clone() };
+    let summary: TrainSummary = train(cfg, &inp.hands, inp.train_set.clone(), &inp.val, &stage.run, &run_opts).with_context(|| format!("training cell {row}"))?;
+    let model = hamer::checkpoint::load(&stage.run.model(), None, inp.hands.right(), opts.device)?;
+    let (wild, studio, hits) = score(&model, row, &backbone, cfg.data_fraction, &inp.tests, &eval_options())?;
+    let result = CellResult {
+        row: row.to_string(),
+        backbone,
+        data_fraction: cfg.data_fraction,
+        train_samples: summary.train_samples,
+        steps: summary.steps,
+        seed: cfg.seed,
+        wall_clock_s: t0.elapsed().as_secs_f64(),
+        resumed_from: summary.resumed_from,
+        wild,
+        studio,
+    };
+    let curves = Curves { label: row.to_string(), loss: summary.loss_curve.clone(), val_pck: summary.val_curve.clone() };
+    let body = CellBody { result, curves, hits, tests: inp.tests_hash.clone() };
+    stage.finish(hash, body.clone())?;
+    say(format!("cell {}/4 {row}: done in {:.1} s, {:.1} samples/s", k + 1, body.result.wall_clock_s, summary.samples_per_s));
+    Ok(body)
+}
+
+/// `ablate --cell K` (started by the grid when the preset's `cell_processes` is above 1):
+/// trains and scores cell `k` (0-based) with `threads` libtorch threads, continuing
+/// from its last checkpoint when there is one. The grid's process has made the
+/// datasets and the pretraining and cleared stale cell folders; this one re-uses them.
+pub fn run_cell(opts: &Options, k: usize, threads: usize) -> Result<()> {
+    anyhow::ensure!(k < ROWS.len(), "--cell {k}: the grid has cells 0 to {}", ROWS.len() - 1);
+    tch::set_num_threads(threads.max(1) as i32);
+    let opts = Options { resume: true, stop: stop_with_parent(), ..opts.clone() };
+    let shipped = shipped_records(&opts.preset)?;
+    let inp = inputs(&opts, shipped)?;
+    let (cfg, hash) = cell_config(&opts.preset, &inp.pre, k)?;
+    let stage = Stage::<CellBody>::open(&opts, &slug(ROWS[k].0), &hash)?;
+    if stage.finished.is_some() {
+        say(format!("cell {}/4 {}: finished earlier", k + 1, ROWS[k].0));
+        return Ok(());
+    }
+    say(cell_banner(&opts.preset, k, &cfg, inp.train_set.len(), stage.resuming));
+    train_cell(&opts, &inp, k, &cfg, hash, &stage)?;
+    Ok(())
+}
+
+/// A flag set when the process that started this one has gone (killed or interrupted),
+/// so a stopped grid leaves no cell training on its own: the cell writes a resume
+/// checkpoint at the end of its current step and stops.
+fn stop_with_parent() -> Option<Arc<std::sync::atomic::AtomicBool>> {
+    #[cfg(unix)]
+    {
+        let flag = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let set = flag.clone();
+        let parent = std::os::unix::process::parent_id();
+        std::thread::spawn(move || {
+            while std::os::unix::process::parent_id() == parent {
+                std::thread::sleep(std::time::Duration::from_millis(500));
+            }
+            say("the grid's process has ended; stopping this cell after its current step");
+            set.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
+        Some(flag)
+    }
+    #[cfg(not(unix))]
+    None
+}
+
+/// The name `--device` takes for `device`.
+fn device_arg(device: Device) -> String {
+    match device {
+        Device::Cuda(i) => format!("cuda:{i}"),
+        _ => "cpu".into(),
+    }
+}
+
+/// One cell training in a child process.
+struct Child {
+    k: usize,
+    process: std::process::Child,
+    log: PathBuf,
+    metrics: PathBuf,
+    bar: Option<indicatif::ProgressBar>,
+    started: Instant,
+}
+
+/// The last step and loss logged in a run's `metrics.jsonl` (`None` before the first line).
+fn last_logged(metrics: &Path) -> Option<(u64, Option<f64>)> {
+    let text = std::fs::read_to_string(metrics).ok()?;
+    let mut last = None;
+    for v in text.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()) {
+        if let Some(step) = v.get("step").and_then(serde_json::Value::as_u64) {
+            let loss = v.get("loss").and_then(serde_json::Value::as_f64).or(last.and_then(|(_, l)| l));
+            last = Some((step, loss));
+        }
+    }
+    last
+}
+
+/// The last lines of a child's log, for an error message.
+fn log_tail(path: &Path, lines: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+/// A cell to train in a child process.
+#[derive(Clone)]
+struct Job {
+    /// 0-based, in [`ROWS`] order.
+    k: usize,
+    steps: u64,
+    /// The run's `metrics.jsonl`, which the progress display follows.
+    metrics: PathBuf,
+    banner: String,
+}
+
+/// Trains the cells `pending`, up to `cell_processes` at once, each in a child
+/// `ablate --cell K` process with an equal share of the cores, its log in `OUT/logs/`.
+/// The progress display follows each cell's `metrics.jsonl`. When a cell fails, the
+/// others are stopped (each keeps its last checkpoint for `--resume`) and the error
+/// names the cell and quotes its log.
+fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
+    let p = &opts.preset;
+    let n = p.cell_processes.min(pending.len()).max(1);
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let threads = (cores / n).max(1);
+    let exe = std::env::current_exe().context("finding the ablate program to start the cells with")?;
+    let logs = opts.out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    say(format!("training {} cells, {n} at a time, each in its own process with {threads} libtorch thread(s) (logs in {})", pending.len(), logs.display()));
+    let multi = opts.progress.then(indicatif::MultiProgress::new);
+    let mut queue: std::collections::VecDeque<Job> = pending.iter().cloned().collect();
+    let mut running: Vec<Child> = Vec::new();
+    let mut failure: Option<anyhow::Error> = None;
+    loop {
+        while failure.is_none() && running.len() < n {
+            let Some(Job { k, steps, metrics, banner }) = queue.pop_front() else { break };
+            let log = logs.join(format!("{}.log", slug(ROWS[k].0)));
+            let file = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+            let mut cmd = std::process::Command::new(&exe);
+            cmd.arg("--preset").arg(&opts.preset_source).arg("--out").arg(&opts.out).args(["--device", &device_arg(opts.device), "--quiet", "--cell", &k.to_string(), "--threads", &threads.to_string()]);
+            let process = cmd.stdout(std::process::Stdio::null()).stderr(file).spawn().with_context(|| format!("starting cell {} ({})", k + 1, exe.display()))?;
+            let bar = multi.as_ref().map(|m| {
+                let pb = m.add(indicatif::ProgressBar::new(steps));
+                pb.set_style(indicatif::ProgressStyle::with_template("{prefix:14} [{bar:30}] {pos}/{len} {msg} ETA {eta}").expect("valid template").progress_chars("=> "));
+                pb.set_prefix(format!("cell {}/4", k + 1));
+                pb
+            });
+            say(format!("{banner}, in process {} (log {})", process.id(), log.display()));
+            running.push(Child { k, process, log, metrics, bar, started: Instant::now() });
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let mut still = Vec::new();
+        for mut c in running.drain(..) {
+            if let (Some(bar), Some((step, loss))) = (&c.bar, last_logged(&c.metrics)) {
+                bar.set_position(step);
+                if let Some(l) = loss {
+                    bar.set_message(format!("loss {l:.3}"));
+                }
+            }
+            match c.process.try_wait() {
+                Ok(None) => still.push(c),
+                Ok(Some(status)) => {
+                    if let Some(bar) = &c.bar {
+                        bar.finish_and_clear();
+                    }
+                    if status.success() {
+                        say(format!("cell {}/4 {}: done in {:.1} s", c.k + 1, ROWS[c.k].0, c.started.elapsed().as_secs_f64()));
+                    } else if failure.is_none() {
+                        failure = Some(anyhow::anyhow!("cell {}/4 {} failed ({status}); the end of its log {}:\n{}", c.k + 1, ROWS[c.k].0, c.log.display(), log_tail(&c.log, 20)));
+                    }
+                }
+                Err(e) => {
+                    failure.get_or_insert(anyhow::anyhow!("waiting for cell {}/4 {}: {e}", c.k + 1, ROWS[c.k].0));
+                }
+            }
+        }
+        running = still;
+        if failure.is_some() {
+            for c in &mut running {
+                let _ = c.process.kill();
+                let _ = c.process.wait();
+            }
+            running.clear();
+        }
+    }
+    match failure {
+        Some(e) => Err(e.context("the other cells were stopped at their last checkpoint; `--resume` continues them")),
+        None => Ok(()),
+    }
+}
+
+/// The paired-bootstrap comparisons of the report: every cell against the baseline and
+/// every later cell against the first (the base design), on each wild domain and threshold
+/// of the "all joints" block, from the same draws of that domain's test images.
+fn compare(seed: u64, tests: &[(Domain, Vec<Sample>)], baseline_row: &str, baseline: &[Hits], cells: &[CellResult], hits: &[Vec<Hits>]) -> Result<Vec<Comparison>> {
+    let mut out = Vec::new();
+    for (domain, samples) in tests.iter().filter(|(d, _)| *d != Domain::Studio) {
+        let name = domain.name();
+        let mask = bootstrap::valid_masks(samples);
+        let keypoints = samples.first().map_or(0, |s| s.keypoints_2d.len());
+        let of = |h: &[Hits]| h.iter().find(|x| x.domain == name).cloned().with_context(|| format!("no per-image scores on {name}"));
+        let rows: Vec<Hits> = std::iter::once(of(baseline)).chain(hits.iter().map(|h| of(h))).collect::<Result<_>>()?;
+        for t in 0..bootstrap::THRESHOLDS.len() {
+            let within: Vec<&[u32]> = rows.iter().map(|h| h.within[t].as_slice()).collect();
+            anyhow::ensure!(within.iter().all(|w| w.len() == mask.len()), "per-image scores on {name} do not match its {} test images", mask.len());
+            let draws = bootstrap::resampled(&within, &mask, keypoints, bootstrap::RESAMPLES, rng_key(seed, t, name));
+            let measured: Vec<f64> = within.iter().map(|w| bootstrap::pck_of(w, &mask, keypoints)).collect();
+            let mut push = |a: usize, b: usize, against: &str| {
+                let iv = bootstrap::interval(measured[a] - measured[b], &draws[a], &draws[b]);
+                out.push(Comparison { row: cells[a - 1].row.clone(), against: against.to_string(), domain: name.to_string(), threshold: t, images: mask.len(), diff: iv.diff, lo: iv.lo, hi: iv.hi });
+            };
+            for a in 1..rows.len() {
+                push(a, 0, baseline_row);
+            }
+            for a in 2..rows.len() {
+                push(a, 1, &cells[0].row);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The seed of one column's bootstrap draws.
+fn rng_key(seed: u64, threshold: usize, domain: &str) -> u64 {
+    domain.bytes().fold(hamer::data::rng::splitmix64(seed ^ (threshold as u64 + 1)), |h, b| hamer::data::rng::splitmix64(h ^ u64::from(b)))
+}
+
 /// Runs the whole grid and writes its outputs into `opts.out`.
 pub fn run(opts: &Options) -> Result<GridReport> {
     let t_start = Instant::now();
     let p = &opts.preset;
     // A missing shipped file stops the grid before anything is generated or trained.
     let shipped = shipped_records(p)?;
-    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
-    let hands = HandModels::builtin()?;
-    let data_root = opts.out.join("data");
 
-    // 1. Datasets: the training mixture, a validation set over the wild domains, one test set per domain.
-    let train_cfg = SynthConfig { spp: p.spp, ..SynthConfig::training(p.seed, p.train_count, p.image_size) };
-    let train_set = Arc::new(dataset(&data_root, "train", &train_cfg)?);
-    let val = val_set(p, &data_root)?;
-    let mut tests = Vec::new();
-    for (i, domain) in Domain::ALL.into_iter().enumerate() {
-        let cfg = SynthConfig { spp: p.spp, ..SynthConfig::single(domain, p.seed + 2000 + i as u64, p.test_count, p.image_size) };
-        tests.push((domain, dataset(&data_root, &format!("test-{}", domain.name()), &cfg)?));
+    // 1-2. Datasets and the backbones' starting weights (shipped, or a pretraining run per family).
+    let inp = inputs(opts, shipped)?;
+    let eval_opts = eval_options();
+
+    // 3. The cells: finished ones re-used, the others trained here or in child processes.
+    let mut plans = Vec::new();
+    let mut bodies: Vec<Option<CellBody>> = vec![None; ROWS.len()];
+    let mut reused_rows = Vec::new();
+    for (k, (row, _, _)) in ROWS.iter().enumerate() {
+        let (cfg, hash) = cell_config(p, &inp.pre, k)?;
+        let stage = Stage::<CellBody>::open(opts, &slug(row), &hash)?;
+        if let Some(mut body) = stage.finished.clone().filter(|_| stage.run.model().exists()) {
+            say(format!("cell {}/4 {row}: finished earlier, re-using {}", k + 1, stage.dir.display()));
+            if body.tests != inp.tests_hash {
+                say(format!("cell {}/4 {row}: scoring it on this preset's test sets (its record was measured on others)", k + 1));
+                let model = hamer::checkpoint::load(&stage.run.model(), None, inp.hands.right(), opts.device)?;
+                let (wild, studio, hits) = score(&model, row, &body.result.backbone, cfg.data_fraction, &inp.tests, &eval_opts)?;
+                (body.result.wild, body.result.studio, body.hits, body.tests) = (wild, studio, hits, inp.tests_hash.clone());
+                stage.finish(hash.clone(), body.clone())?;
+            }
+            reused_rows.push(row.to_string());
+            bodies[k] = Some(body);
+        }
+        plans.push((cfg, hash, stage));
     }
-    let eval_opts = EvalOptions { batch_size: 32, rescale_factor: 2.0 };
-
-    // 2. The backbones' starting weights: shipped ones, or a pretraining run per family.
-    let pre = pretraining(opts, &hands, &data_root, &val, shipped, None)?;
-    let (pretraining, pretrained, reused_pretraining) = (pre.results, pre.weights, pre.reused);
-
-    // 3. The cells.
+    let pending: Vec<usize> = (0..ROWS.len()).filter(|&k| bodies[k].is_none()).collect();
+    if p.cell_processes > 1 && pending.len() > 1 {
+        let jobs: Vec<Job> = pending.iter().map(|&k| Job { k, steps: plans[k].0.schedule.steps as u64, metrics: plans[k].2.run.metrics(), banner: cell_banner(p, k, &plans[k].0, inp.train_set.len(), plans[k].2.resuming) }).collect();
+        train_in_processes(opts, &jobs)?;
+        for &k in &pending {
+            let (_, hash, stage) = &plans[k];
+            let reopened = Stage::<CellBody>::open(&Options { resume: true, ..opts.clone() }, &slug(ROWS[k].0), hash)?;
+            let body = reopened.finished.with_context(|| format!("cell {}/4 {} ended without recording its results in {}", k + 1, ROWS[k].0, stage.record_path.display()))?;
+            bodies[k] = Some(body);
+        }
+    } else {
+        for &k in &pending {
+            let (cfg, hash, stage) = &plans[k];
+            say(cell_banner(p, k, cfg, inp.train_set.len(), stage.resuming));
+            bodies[k] = Some(train_cell(opts, &inp, k, cfg, hash.clone(), stage)?);
+        }
+    }
     let mut cells = Vec::new();
     let mut all_curves = Vec::new();
     let mut models = Vec::new();
-    let mut reused_rows = Vec::new();
-    for (k, (row, family, scale)) in ROWS.iter().enumerate() {
-        let backbone = backbone_of(p, *family);
-        let fraction = match scale {
-            Scale::Small => p.small_fraction,
-            Scale::Large => 1.0,
-        };
-        let mut cfg = p.train_config(backbone, fraction);
-        cfg.backbone_init = pretrained.iter().find(|(f, _)| f == family).map(|(_, path)| path.clone());
-        // The weights' content is part of the cell's identity (shipped files can be remade in place).
-        let init_digest = cfg.backbone_init.as_deref().map(file_digest).transpose()?;
-        let hash = store::config_hash(&(&cfg, &init_digest))?;
-        let stage = Stage::<CellBody>::open(opts, &slug(row), &hash)?;
-        let run = &stage.run;
-        if let Some(body) = stage.finished {
-            say(format!("cell {}/4 {row}: finished earlier, re-using {}", k + 1, stage.dir.display()));
-            reused_rows.push(row.to_string());
-            models.push(hamer::checkpoint::load(&run.model(), None, hands.right(), opts.device)?);
-            all_curves.push(body.curves);
-            cells.push(body.result);
-            continue;
-        }
-        say(format!(
-            "cell {}/4 {row}: {} on {:.0} % of {} samples, {} steps{}",
-            k + 1,
-            backbone_name(backbone),
-            100.0 * fraction,
-            train_set.len(),
-            cfg.schedule.steps,
-            if stage.resuming { " (resuming)" } else { "" }
-        ));
-        let t0 = Instant::now();
-        let summary: TrainSummary = train(&cfg, &hands, train_set.clone(), &val, run, &RunOptions { device: opts.device, resume: opts.resume, progress: opts.progress, stop_after: None })
-            .with_context(|| format!("training cell {row}"))?;
-        let model = hamer::checkpoint::load(&run.model(), None, hands.right(), opts.device)?;
-        let (wild, studio) = score(&model, row, &backbone_name(backbone), fraction, &tests, &eval_opts)?;
-        let result = CellResult {
-            row: row.to_string(),
-            backbone: backbone_name(backbone),
-            data_fraction: fraction,
-            train_samples: summary.train_samples,
-            steps: summary.steps,
-            seed: cfg.seed,
-            wall_clock_s: t0.elapsed().as_secs_f64(),
-            resumed_from: summary.resumed_from,
-            wild,
-            studio,
-        };
-        let curves = Curves { label: row.to_string(), loss: summary.loss_curve.clone(), val_pck: summary.val_curve.clone() };
-        stage.finish(hash, CellBody { result: result.clone(), curves: curves.clone() })?;
-        say(format!("cell {}/4 {row}: done in {:.1} s, {:.1} samples/s", k + 1, result.wall_clock_s, summary.samples_per_s));
-        models.push(model);
-        all_curves.push(curves);
-        cells.push(result);
+    let mut cell_hits = Vec::new();
+    for (k, body) in bodies.into_iter().enumerate() {
+        let body = body.expect("every cell re-used or trained");
+        models.push(hamer::checkpoint::load(&plans[k].2.run.model(), None, inp.hands.right(), opts.device)?);
+        all_curves.push(body.curves);
+        cells.push(body.result);
+        cell_hits.push(body.hits);
     }
+    let (hands, tests) = (&inp.hands, &inp.tests);
 
     // 4. The mean-pose baseline (same mean parameters as the cells start from).
     let base_cfg = p.train_config(&p.resnet, 1.0);
-    let baseline_model = mean_pose_model(&base_cfg, &hands, &train_set, opts.device)?;
-    let (wild, studio) = score(&baseline_model, "mean pose", "none", 0.0, &tests, &eval_opts)?;
+    let baseline_model = mean_pose_model(&base_cfg, hands, &inp.train_set, opts.device)?;
+    let (wild, studio, baseline_hits) = score(&baseline_model, "mean pose", "none", 0.0, tests, &eval_opts)?;
     let baseline = CellResult { row: "Mean-pose baseline".into(), backbone: "none".into(), data_fraction: 0.0, train_samples: 0, steps: 0, seed: p.seed, wall_clock_s: 0.0, resumed_from: None, wild, studio };
 
     // 5. Reports, curves, figure sheets.
+    let (pretraining, reused_pretraining) = (inp.pre.results.clone(), &inp.pre.reused);
     reused_rows.extend(reused_pretraining.iter().map(|n| format!("pretraining {n}")));
-    let report = GridReport { preset: p.name.clone(), synthetic: true, commit: opts.commit.clone(), total_wall_clock_s: t_start.elapsed().as_secs_f64(), reused_rows, pretraining, baseline: Some(baseline), cells };
+    let comparisons = compare(p.seed, tests, &baseline.row, &baseline_hits, &cells, &cell_hits)?;
+    let report = GridReport {
+        preset: p.name.clone(),
+        synthetic: true,
+        commit: opts.commit.clone(),
+        total_wall_clock_s: t_start.elapsed().as_secs_f64(),
+        reused_rows,
+        pretraining,
+        baseline: Some(baseline),
+        cells,
+        comparisons,
+        bootstrap_resamples: bootstrap::RESAMPLES,
+    };
     write_atomic(&opts.out.join("report.md"), &report.markdown())?;
     write_atomic(&opts.out.join("table.tex"), &report.latex())?;
     write_atomic(&opts.out.join("results.csv"), &report.csv())?;

@@ -33,6 +33,12 @@ struct Args {
     /// With --pretrain-only: only this backbone family (resnet or vit).
     #[arg(long, requires = "pretrain_only", value_enum)]
     family: Option<ablate::grid::Family>,
+    /// Internal: train and score only this cell (0-based), as the grid's child process.
+    #[arg(long, hide = true)]
+    cell: Option<usize>,
+    /// Internal, with --cell: libtorch threads of the cell's process.
+    #[arg(long, hide = true, requires = "cell", default_value_t = 1)]
+    threads: usize,
 }
 
 fn main() -> Result<()> {
@@ -48,7 +54,10 @@ fn main() -> Result<()> {
         .ok()
         .filter(|o| o.status.success())
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-    let opts = ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit };
+    let opts = ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit, preset_source: args.preset.clone(), stop: None };
+    if let Some(k) = args.cell {
+        return ablate::grid::run_cell(&opts, k, args.threads);
+    }
     if args.pretrain_only {
         for path in ablate::grid::pretrain_only(&opts, args.family)? {
             println!("{}", path.display());

@@ -45,6 +45,11 @@ pub struct Preset {
     #[serde(default = "AugmentConfig::hamer")]
     pub augment: AugmentConfig,
     pub schedule: Schedule,
+    /// Cells trained at once, each in its own process with an equal share of the
+    /// machine's cores (default 1: one after another in the grid's own process).
+    /// Processes, not threads: libtorch's random generator is global to a process.
+    #[serde(default = "one")]
+    pub cell_processes: usize,
     /// 2D keypoint pretraining of each backbone family before the cells (the stand-in
     /// for the ViTPose / ImageNet weights the paper's backbones start from); absent:
     /// the cells train their backbones from scratch.
@@ -54,6 +59,10 @@ pub struct Preset {
     /// crate's `presets/` for the built-in ones).
     #[serde(skip)]
     pub dir: PathBuf,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// The pretraining stage: one run per backbone family on its own synthetic set
@@ -130,6 +139,9 @@ impl Preset {
         };
         if !(p.small_fraction > 0.0 && p.small_fraction <= 1.0) || p.train_count == 0 || p.test_count == 0 || p.pretrain.as_ref().is_some_and(|pre| pre.count == 0) {
             return Err(PresetError::Parse { source_name: source, message: "small_fraction must be in (0, 1] and the sample counts positive".into() });
+        }
+        if !(1..=4).contains(&p.cell_processes) {
+            return Err(PresetError::Parse { source_name: source, message: format!("cell_processes must be 1 to 4 (the grid has four cells), not {}", p.cell_processes) });
         }
         // Every cell's and pretraining run's config is checked before anything is generated
         // (a family's two cells differ only in their data fraction, checked above).

@@ -92,6 +92,37 @@ pub struct GridReport {
     /// The mean-pose baseline (untrained model outputting the mean parameters).
     pub baseline: Option<CellResult>,
     pub cells: Vec<CellResult>,
+    /// Paired-bootstrap comparisons on the "all joints" columns: every cell against the
+    /// baseline and every later cell against the base design (empty: not computed).
+    #[serde(default)]
+    pub comparisons: Vec<Comparison>,
+    /// Resamples of the test images behind each comparison's interval.
+    #[serde(default)]
+    pub bootstrap_resamples: usize,
+}
+
+/// `row` against `against` on one column (domain, threshold) of the "all joints" block.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Comparison {
+    pub row: String,
+    pub against: String,
+    pub domain: String,
+    /// Index into [`PCK_THRESHOLDS`].
+    pub threshold: usize,
+    /// Test images of the domain.
+    pub images: usize,
+    /// PCK(row) - PCK(against) as measured (a fraction), with the 2.5 and 97.5
+    /// percentiles of its paired bootstrap.
+    pub diff: f64,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl Comparison {
+    fn column(&self) -> String {
+        format!("{} @{}", self.domain, PCK_THRESHOLDS[self.threshold])
+    }
 }
 
 /// One backbone's 2D keypoint pretraining run.
@@ -224,6 +255,7 @@ impl GridReport {
                 frac(st.f15)
             );
         }
+        s.push_str(&self.margin_table());
         s.push_str("\n## Does each step improve over the base design?\n\n");
         s.push_str(&self.improvement_lines());
         s.push_str("\n## Cells\n\n| row | backbone | data fraction | train samples | steps | seed | wall-clock (s) |\n|---|---|---|---|---|---|---|\n");
@@ -307,10 +339,78 @@ impl GridReport {
             }
             let _ = write!(s, "- {}: higher PCK (all joints) than the base design in {better} of {total} columns", c.row);
             if worse.is_empty() {
-                s.push_str(".\n");
+                s.push('.');
             } else {
-                let _ = writeln!(s, "; not higher in {}.", worse.join(", "));
+                let _ = write!(s, "; not higher in {}.", worse.join(", "));
             }
+            let against: Vec<&Comparison> = self.comparisons.iter().filter(|x| x.row == c.row && x.against == base.row).collect();
+            if !against.is_empty() {
+                let names = |f: &dyn Fn(&Comparison) -> bool| against.iter().filter(|x| f(x)).map(|x| x.column()).collect::<Vec<_>>();
+                let (up, down) = (names(&|x| x.lo > 0.0), names(&|x| x.hi < 0.0));
+                let list = |v: &[String]| if v.is_empty() { String::new() } else { format!(" ({})", v.join(", ")) };
+                let _ = write!(
+                    s,
+                    " Beyond the test set's noise (95 % interval of the difference clear of 0): higher in {}{}, lower in {}{}; within noise in {}.",
+                    up.len(),
+                    list(&up),
+                    down.len(),
+                    list(&down),
+                    against.len() - up.len() - down.len()
+                );
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// The margin of each cell over the mean-pose baseline on the "all joints" columns,
+    /// with its bootstrap interval (empty without comparisons).
+    fn margin_table(&self) -> String {
+        let mut s = String::new();
+        let Some(baseline) = &self.baseline else { return s };
+        let margins: Vec<&Comparison> = self.comparisons.iter().filter(|x| x.against == baseline.row).collect();
+        let Some(first) = margins.first() else { return s };
+        let columns: Vec<(String, usize)> = margins.iter().filter(|x| x.row == first.row).map(|x| (x.domain.clone(), x.threshold)).collect();
+        let _ = writeln!(
+            s,
+            "## Margin over the mean-pose baseline\n\nPCK (all joints) of each cell minus the baseline's, in points, with the 95 % interval of a paired bootstrap \
+             over the test images ({} resamples of the {} images of each domain; the interval is the noise of this test set, not of training).\n",
+            self.bootstrap_resamples, first.images
+        );
+        s.push_str("| row |");
+        for (d, t) in &columns {
+            let _ = write!(s, " {d} @{} |", PCK_THRESHOLDS[*t]);
+        }
+        s.push_str("\n|---|");
+        for _ in &columns {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for c in &self.cells {
+            let _ = write!(s, "| {} |", c.row);
+            for (d, t) in &columns {
+                match margins.iter().find(|x| x.row == c.row && &x.domain == d && x.threshold == *t) {
+                    Some(x) => {
+                        let _ = write!(s, " {:+.1} [{:+.1}, {:+.1}] |", 100.0 * x.diff, 100.0 * x.lo, 100.0 * x.hi);
+                    }
+                    None => s.push_str(" – |"),
+                }
+            }
+            s.push('\n');
+        }
+        let ratio = |c: &CellResult| {
+            c.wild.iter().zip(&baseline.wild).flat_map(|(d, b)| (0..3).filter_map(move |t| Some(d.all[t]? / b.all[t]?))).fold(f64::INFINITY, f64::min)
+        };
+        let clear = |row: &str| margins.iter().filter(|x| x.row == row).all(|x| x.lo > 0.0);
+        s.push('\n');
+        for c in &self.cells {
+            let _ = writeln!(
+                s,
+                "- {}: at least {:.1}x the baseline's PCK in every column; {}.",
+                c.row,
+                ratio(c),
+                if clear(&c.row) { "every interval clear of 0" } else { "not every interval clear of 0" }
+            );
         }
         s
     }
@@ -386,6 +486,8 @@ mod tests {
             reused_rows: Vec::new(),
             baseline: None,
             cells: vec![cell("Base design", 0.1), cell("+ large data", 0.2), cell("+ large model", 0.05), cell("HaMeR", 0.3)],
+            comparisons: Vec::new(),
+            bootstrap_resamples: 0,
         }
     }
 
@@ -414,6 +516,37 @@ mod tests {
         }
         assert!(md.contains("| HaMeR | 30.0 | 40.0 | 50.0 |"));
         assert!(md.contains("| Base design | 12.3 | 11.0 | 0.250 | – |"));
+    }
+
+    #[test]
+    fn margins_and_noise_are_stated_from_the_comparisons() {
+        let mut g = grid();
+        g.baseline = Some(cell("Mean-pose baseline", 0.05));
+        g.bootstrap_resamples = 1000;
+        for c in &g.cells {
+            for d in ["third_person", "egocentric"] {
+                for t in 0..3 {
+                    let diff = c.wild[0].all[t].unwrap() - (0.05 + 0.1 * t as f64);
+                    let cmp = |against: &str, diff: f64, half: f64| Comparison { row: c.row.clone(), against: against.into(), domain: d.into(), threshold: t, images: 500, diff, lo: diff - half, hi: diff + half };
+                    g.comparisons.push(cmp("Mean-pose baseline", diff, 0.02));
+                    if c.row != "Base design" {
+                        let d_base = c.wild[0].all[t].unwrap() - g.cells[0].wild[0].all[t].unwrap();
+                        g.comparisons.push(cmp("Base design", d_base, 0.06));
+                    }
+                }
+            }
+        }
+        let md = g.markdown();
+        assert!(md.contains("## Margin over the mean-pose baseline"), "{md}");
+        assert!(md.contains("1000 resamples of the 500 images"), "{md}");
+        // The base design is 0.1 against the baseline's 0.05 at @0.05: +5.0 points [+3.0, +7.0].
+        assert!(md.contains("| Base design | +5.0 [+3.0, +7.0] |"), "{md}");
+        // + large model sits 0.05 below the base design with a +-0.06 interval: within noise.
+        assert!(md.contains("- + large model: at least 1.0x the baseline's PCK in every column; not every interval clear of 0."), "{md}");
+        assert!(md.contains("- HaMeR: at least 2.0x the baseline's PCK in every column; every interval clear of 0."), "{md}");
+        assert!(md.contains("higher in 0, lower in 0; within noise in 6."), "{md}");
+        // + large data is 0.1 above with +-0.06: beyond noise in every column.
+        assert!(md.contains("higher in 6 (third_person @0.05,"), "{md}");
     }
 
     #[test]

@@ -44,11 +44,41 @@ fn smoke_grid_writes_consistent_outputs_and_resumes() {
     assert_eq!(report.cells[0].train_samples * 4, report.cells[1].train_samples);
     let tex = std::fs::read_to_string(out.join("table.tex")).unwrap();
     assert!(tex.contains("\\toprule") && tex.contains("HaMeR"));
+    // The smoke preset trains two cells at a time in child processes, each with its log.
+    for f in ["base_design", "large_data", "large_model", "hamer"] {
+        assert!(out.join("logs").join(format!("{f}.log")).is_file(), "no log of cell {f}");
+    }
+    // Paired-bootstrap comparisons: every cell against the baseline and the later cells
+    // against the base design, on 3 wild domains x 3 thresholds; each measured difference
+    // is the difference of the reported PCKs.
+    let baseline = report.baseline.as_ref().unwrap();
+    assert_eq!(report.comparisons.len(), 4 * 9 + 3 * 9);
+    let pck = |row: &str, domain: &str, t: usize| {
+        let c = if row == baseline.row { baseline } else { report.cells.iter().find(|c| c.row == row).unwrap() };
+        c.wild.iter().find(|d| d.domain == domain).unwrap().all[t].unwrap()
+    };
+    for x in &report.comparisons {
+        let expected = pck(&x.row, &x.domain, x.threshold) - pck(&x.against, &x.domain, x.threshold);
+        assert!((x.diff - expected).abs() < 1e-9, "{x:?}: expected {expected}");
+        assert!(x.lo <= x.hi && x.images == 12, "{x:?}");
+    }
+    assert!(md.contains("## Margin over the mean-pose baseline") && md.contains("Beyond the test set's noise"));
 
     // Resume: all four cells are finished, so nothing is retrained.
     let log = run(&["--resume"]);
     let earlier = |what: &str| log.lines().filter(|l| l.contains(what) && l.contains("finished earlier")).count();
     assert_eq!((earlier("] cell "), earlier("] pretraining ")), (4, 2), "{log}");
+
+    // Larger test sets: the finished cells are scored again, not retrained.
+    let more = out.join("more-tests.toml");
+    std::fs::write(&more, include_str!("../presets/smoke.toml").replacen("test_count = 12", "test_count = 16", 1)).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_ablate")).args(["--quiet", "--resume", "--preset"]).arg(&more).arg("--out").arg(&out).output().unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert_eq!(log.matches("scoring it on this preset's test sets").count(), 4, "{log}");
+    assert!(!log.contains("steps, in process") && !log.contains(": done in"), "retrained: {log}");
+    let rescored: ablate::report::GridReport = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert!(rescored.comparisons.iter().all(|x| x.images == 16));
 
     // --pretrain-only exports the backbones (here re-using the finished pretraining runs)...
     let log = run(&["--resume", "--pretrain-only"]);

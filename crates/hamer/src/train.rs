@@ -72,6 +72,8 @@ pub enum TrainError {
     NoData { fraction: f64 },
     #[error("training diverged at step {step}: loss is {loss}")]
     Diverged { step: usize, loss: f64 },
+    #[error("stopped at step {step} (resume checkpoint written)")]
+    Stopped { step: usize },
 }
 
 type Result<T> = std::result::Result<T, TrainError>;
@@ -254,6 +256,9 @@ pub struct RunOptions {
     pub progress: bool,
     /// Stop after this step even if the schedule is longer (tests of resume).
     pub stop_after: Option<usize>,
+    /// When another thread sets it, the run writes its resume checkpoint at the end of
+    /// the current step and returns [`TrainError::Stopped`].
+    pub stop: Option<Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// AdamW with decoupled weight decay, as `torch.optim.AdamW` (betas 0.9/0.999,
@@ -838,8 +843,12 @@ pub fn train(
             curves.val.push((done as u64, pck));
             append_jsonl(&run.metrics(), &serde_json::json!({"step": done, "val_pck_0.1": pck}))?;
         }
-        if done % cfg.schedule.checkpoint_every.max(1) == 0 || done == end {
+        let stopping = opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) && done < end;
+        if done % cfg.schedule.checkpoint_every.max(1) == 0 || done == end || stopping {
             save_state(&run.last(), &model, &opt, done, cfg, &curves)?;
+        }
+        if stopping {
+            return Err(TrainError::Stopped { step: done });
         }
         if let Some(pb) = &bar {
             pb.inc(1);

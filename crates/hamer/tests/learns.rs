@@ -52,7 +52,7 @@ fn a_few_minutes_of_cpu_training_beat_the_mean_pose_on_held_out_studio_crops() {
     let dir = std::env::temp_dir().join(format!("hamer-learns-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let run = RunDir::new(&dir);
-    let summary = train(&cfg, &hands, train_set.clone(), &[], &run, &RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None }).unwrap();
+    let summary = train(&cfg, &hands, train_set.clone(), &[], &run, &RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None, stop: None }).unwrap();
     assert_eq!(summary.steps, STEPS);
 
     // The loss falls: the mean of the last 50 logged steps against the first 50.

@@ -64,7 +64,7 @@ fn loss_falls_baseline_is_beaten_and_resume_is_exact() {
     let _ = std::fs::remove_dir_all(&tmp);
     let mut cfg = config(80);
     cfg.augment = AugmentConfig::none();
-    let opts = RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None };
+    let opts = RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None, stop: None };
 
     // Uninterrupted run.
     tch::manual_seed(1);
@@ -92,9 +92,15 @@ fn loss_falls_baseline_is_beaten_and_resume_is_exact() {
     let half = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { stop_after: Some(40), ..opts.clone() }).unwrap();
     assert_eq!(half.steps, 40);
     assert!(!split.model().exists(), "an unfinished run must not write the final weights");
+    // A stop request (what the grid's cell processes get when the grid ends) writes a
+    // resume checkpoint at the end of the current step, between checkpoint intervals.
+    let _ = tch::Tensor::randn([1000], (tch::Kind::Float, Device::Cpu));
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let err = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { resume: true, stop: Some(stop), ..opts.clone() }).unwrap_err();
+    assert!(matches!(err, hamer::train::TrainError::Stopped { step: 41 }), "{err}");
     let _ = tch::Tensor::randn([1000], (tch::Kind::Float, Device::Cpu));
     let resumed = train(&cfg, &hands, train_set.clone(), &val, &split, &RunOptions { resume: true, ..opts.clone() }).unwrap();
-    assert_eq!((resumed.resumed_from, resumed.steps, resumed.steps_run), (Some(40), 80, 40));
+    assert_eq!((resumed.resumed_from, resumed.steps, resumed.steps_run), (Some(41), 80, 39));
     assert_eq!(resumed.loss_curve.len(), 80);
     let (a, b) = (weights(&full.model()), weights(&split.model()));
     assert_eq!(a.len(), b.len());
@@ -123,7 +129,7 @@ fn keypoint_pretraining_learns_and_initialises_a_hamer_run() {
     let samples = Arc::new(world.generate(0..48).unwrap());
     let tmp = std::env::temp_dir().join(format!("hamer-pretrain-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let opts = RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None };
+    let opts = RunOptions { device: Device::Cpu, resume: false, progress: false, stop_after: None, stop: None };
 
     // Soft-argmax keypoints lie in the backbone's window of the crop (x in [-3/8, 3/8]).
     tch::manual_seed(0);

@@ -414,6 +414,7 @@ fn train_steps(args: &BenchArgs) -> anyhow::Result<()> {
                     resume: false,
                     progress: false,
                     stop_after: None,
+                    stop: None,
                 };
                 let result = train(&cfg, &hands, set.clone(), &[], &run, &opts)
                     .with_context(|| format!("training preset {name} at batch {b}"));

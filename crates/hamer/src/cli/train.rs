@@ -179,6 +179,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         resume: args.resume,
         progress: !args.quiet,
         stop_after: args.stop_after,
+        stop: None,
     };
     let n_train = train_set.len();
     let summary = train(&cfg, &hands, Arc::new(train_set), &val, &run, &opts)
