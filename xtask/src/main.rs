@@ -40,7 +40,7 @@ fn main() -> Result<()> {
     match task.as_deref() {
         Some("setup") => {
             no_args("setup", &rest)?;
-            setup::run(setup::Mode::Always).map(|_| ())
+            setup::run(setup::Mode::Always).map(|env| eprintln!("xtask: libtorch ready at {}", env.libtorch.display()))
         }
         Some("test") => test::run(&rest),
         Some("ablate") => ablate::run(&rest),

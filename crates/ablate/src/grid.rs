@@ -567,7 +567,15 @@ fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
         while failure.is_none() && running.len() < n {
             let Some(Job { k, steps, metrics, banner }) = queue.pop_front() else { break };
             let log = logs.join(format!("{}.log", slug(ROWS[k].0)));
-            let file = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+            // With --resume appended to, so a resumed cell's log keeps the interrupted part.
+            let mut open = std::fs::OpenOptions::new();
+            open.create(true);
+            if opts.resume {
+                open.append(true);
+            } else {
+                open.write(true).truncate(true);
+            }
+            let file = open.open(&log).with_context(|| format!("opening {}", log.display()))?;
             let mut cmd = std::process::Command::new(&exe);
             cmd.arg("--preset").arg(&opts.preset_source).arg("--out").arg(&opts.out).args(["--device", &device_arg(opts.device), "--quiet", "--cell", &k.to_string(), "--threads", &threads.to_string()]);
             let process = cmd.stdout(std::process::Stdio::null()).stderr(file).spawn().with_context(|| format!("starting cell {} ({})", k + 1, exe.display()))?;

@@ -373,7 +373,7 @@ impl GridReport {
         let columns: Vec<(String, usize)> = margins.iter().filter(|x| x.row == first.row).map(|x| (x.domain.clone(), x.threshold)).collect();
         let _ = writeln!(
             s,
-            "## Margin over the mean-pose baseline\n\nPCK (all joints) of each cell minus the baseline's, in points, with the 95 % interval of a paired bootstrap \
+            "\n## Margin over the mean-pose baseline\n\nPCK (all joints) of each cell minus the baseline's, in points, with the 95 % interval of a paired bootstrap \
              over the test images ({} resamples of the {} images of each domain; the interval is the noise of this test set, not of training).\n",
             self.bootstrap_resamples, first.images
         );
