@@ -632,8 +632,9 @@ fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
     }
 }
 
-/// The paired-bootstrap comparisons of the report: every cell against the baseline and
-/// every later cell against the first (the base design), on each wild domain and threshold
+/// The paired-bootstrap comparisons of the report: every cell against the baseline, every
+/// later cell against the first (the base design) and the fourth (HaMeR) against the third
+/// (+ large model), on each wild domain and threshold
 /// of the "all joints" block, from the same draws of that domain's test images.
 fn compare(seed: u64, tests: &[(Domain, Vec<Sample>)], baseline_row: &str, baseline: &[Hits], cells: &[CellResult], hits: &[Vec<Hits>]) -> Result<Vec<Comparison>> {
     let mut out = Vec::new();
@@ -657,6 +658,10 @@ fn compare(seed: u64, tests: &[(Domain, Vec<Sample>)], baseline_row: &str, basel
             }
             for a in 2..rows.len() {
                 push(a, 1, &cells[0].row);
+            }
+            // The data-scale step of the large model (HaMeR against + large model).
+            if rows.len() == 5 {
+                push(4, 3, &cells[2].row);
             }
         }
     }

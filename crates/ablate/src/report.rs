@@ -317,49 +317,64 @@ impl GridReport {
     }
 
     /// One line per non-base cell and (domain, threshold) column of the "all" block,
-    /// saying whether it beats the base design, as measured.
+    /// saying whether it beats the base design, as measured (and, with comparisons,
+    /// beyond the test set's noise); then the large model's data-scale step.
     fn improvement_lines(&self) -> String {
         let mut s = String::new();
         let Some(base) = self.cells.first() else { return s };
         for c in self.cells.iter().skip(1) {
-            let mut better = 0;
-            let mut total = 0;
-            let mut worse = Vec::new();
-            for (d, bd) in c.wild.iter().zip(&base.wild) {
-                for t in 0..3 {
-                    if let (Some(x), Some(b)) = (d.all[t], bd.all[t]) {
-                        total += 1;
-                        if x > b {
-                            better += 1;
-                        } else {
-                            worse.push(format!("{} @{}", d.domain, PCK_THRESHOLDS[t]));
-                        }
+            s.push_str(&self.step_line(c, base, "the base design"));
+        }
+        if let [_, _, large_model, hamer] = self.cells.as_slice() {
+            if self.comparisons.iter().any(|x| x.row == hamer.row && x.against == large_model.row) {
+                let _ = write!(s, "\nThe data-scale step of the large model:\n\n");
+                s.push_str(&self.step_line(hamer, large_model, &large_model.row));
+            }
+        }
+        s
+    }
+
+    /// Whether `c` beats `against` in each column of the "all joints" block, as measured,
+    /// and where the comparisons say so beyond noise.
+    fn step_line(&self, c: &CellResult, against: &CellResult, name: &str) -> String {
+        let mut s = String::new();
+        let mut better = 0;
+        let mut total = 0;
+        let mut worse = Vec::new();
+        for (d, bd) in c.wild.iter().zip(&against.wild) {
+            for t in 0..3 {
+                if let (Some(x), Some(b)) = (d.all[t], bd.all[t]) {
+                    total += 1;
+                    if x > b {
+                        better += 1;
+                    } else {
+                        worse.push(format!("{} @{}", d.domain, PCK_THRESHOLDS[t]));
                     }
                 }
             }
-            let _ = write!(s, "- {}: higher PCK (all joints) than the base design in {better} of {total} columns", c.row);
-            if worse.is_empty() {
-                s.push('.');
-            } else {
-                let _ = write!(s, "; not higher in {}.", worse.join(", "));
-            }
-            let against: Vec<&Comparison> = self.comparisons.iter().filter(|x| x.row == c.row && x.against == base.row).collect();
-            if !against.is_empty() {
-                let names = |f: &dyn Fn(&Comparison) -> bool| against.iter().filter(|x| f(x)).map(|x| x.column()).collect::<Vec<_>>();
-                let (up, down) = (names(&|x| x.lo > 0.0), names(&|x| x.hi < 0.0));
-                let list = |v: &[String]| if v.is_empty() { String::new() } else { format!(" ({})", v.join(", ")) };
-                let _ = write!(
-                    s,
-                    " Beyond the test set's noise (95 % interval of the difference clear of 0): higher in {}{}, lower in {}{}; within noise in {}.",
-                    up.len(),
-                    list(&up),
-                    down.len(),
-                    list(&down),
-                    against.len() - up.len() - down.len()
-                );
-            }
-            s.push('\n');
         }
+        let _ = write!(s, "- {}: higher PCK (all joints) than {name} in {better} of {total} columns", c.row);
+        if worse.is_empty() {
+            s.push('.');
+        } else {
+            let _ = write!(s, "; not higher in {}.", worse.join(", "));
+        }
+        let pairs: Vec<&Comparison> = self.comparisons.iter().filter(|x| x.row == c.row && x.against == against.row).collect();
+        if !pairs.is_empty() {
+            let names = |f: &dyn Fn(&Comparison) -> bool| pairs.iter().filter(|x| f(x)).map(|x| x.column()).collect::<Vec<_>>();
+            let (up, down) = (names(&|x| x.lo > 0.0), names(&|x| x.hi < 0.0));
+            let list = |v: &[String]| if v.is_empty() { String::new() } else { format!(" ({})", v.join(", ")) };
+            let _ = write!(
+                s,
+                " Beyond the test set's noise (95 % interval of the difference clear of 0): higher in {}{}, lower in {}{}; within noise in {}.",
+                up.len(),
+                list(&up),
+                down.len(),
+                list(&down),
+                pairs.len() - up.len() - down.len()
+            );
+        }
+        s.push('\n');
         s
     }
 
@@ -547,6 +562,14 @@ mod tests {
         assert!(md.contains("higher in 0, lower in 0; within noise in 6."), "{md}");
         // + large data is 0.1 above with +-0.06: beyond noise in every column.
         assert!(md.contains("higher in 6 (third_person @0.05,"), "{md}");
+        // No HaMeR-against-+ large model comparison here, so no line for that step...
+        assert!(!md.contains("The data-scale step of the large model"), "{md}");
+        // ...and with one (HaMeR 0.25 above + large model, +-0.06) the step is stated.
+        for x in g.comparisons.clone().iter().filter(|x| x.row == "HaMeR" && x.against == "Base design") {
+            g.comparisons.push(Comparison { against: "+ large model".into(), diff: 0.25, lo: 0.19, hi: 0.31, ..x.clone() });
+        }
+        let md = g.markdown();
+        assert!(md.contains("The data-scale step of the large model:\n\n- HaMeR: higher PCK (all joints) than + large model in 6 of 6 columns."), "{md}");
     }
 
     #[test]

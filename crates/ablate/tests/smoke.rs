@@ -48,11 +48,11 @@ fn smoke_grid_writes_consistent_outputs_and_resumes() {
     for f in ["base_design", "large_data", "large_model", "hamer"] {
         assert!(out.join("logs").join(format!("{f}.log")).is_file(), "no log of cell {f}");
     }
-    // Paired-bootstrap comparisons: every cell against the baseline and the later cells
-    // against the base design, on 3 wild domains x 3 thresholds; each measured difference
-    // is the difference of the reported PCKs.
+    // Paired-bootstrap comparisons: every cell against the baseline, the later cells
+    // against the base design and HaMeR against + large model, on 3 wild domains x 3
+    // thresholds; each measured difference is the difference of the reported PCKs.
     let baseline = report.baseline.as_ref().unwrap();
-    assert_eq!(report.comparisons.len(), 4 * 9 + 3 * 9);
+    assert_eq!(report.comparisons.len(), 4 * 9 + 3 * 9 + 9);
     let pck = |row: &str, domain: &str, t: usize| {
         let c = if row == baseline.row { baseline } else { report.cells.iter().find(|c| c.row == row).unwrap() };
         c.wild.iter().find(|d| d.domain == domain).unwrap().all[t].unwrap()
