@@ -404,9 +404,11 @@ fn cell_config(p: &Preset, pre: &Pretrained, k: usize) -> Result<(TrainConfig, S
     };
     let mut cfg = p.train_config(backbone_of(p, family), fraction);
     cfg.backbone_init = pre.weights.iter().find(|(f, _)| *f == family).map(|(_, path)| path.clone());
-    // The weights' content is part of the cell's identity (shipped files can be remade in place).
+    // The weights' content is part of the cell's identity (shipped files can be remade in
+    // place), their path is not (a moved checkout keeps its cached cells).
     let init_digest = cfg.backbone_init.as_deref().map(file_digest).transpose()?;
-    let hash = store::config_hash(&(&cfg, &init_digest))?;
+    let identity = TrainConfig { backbone_init: None, ..cfg.clone() };
+    let hash = store::config_hash(&(&identity, &init_digest))?;
     Ok((cfg, hash))
 }
 

@@ -105,6 +105,17 @@ fn smoke_grid_writes_consistent_outputs_and_resumes() {
     assert!(!log.contains("on 2D keypoints of"), "pretrained again: {log}");
     let md = std::fs::read_to_string(grid.join("report.md")).unwrap();
     assert_eq!(md.matches("(shipped, not rerun)").count(), 2, "{md}");
+    // The same preset and weights in another folder (a moved checkout) keep the cached cells.
+    let moved = out.join("moved");
+    std::fs::create_dir_all(moved.join("pretrained")).unwrap();
+    for f in ["resnet.safetensors", "resnet.json", "vit.safetensors", "vit.json"] {
+        std::fs::copy(shipped.join(f), moved.join("pretrained").join(f)).unwrap();
+    }
+    std::fs::copy(&preset, moved.join("shipped.toml")).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_ablate")).args(["--quiet", "--resume", "--preset"]).arg(moved.join("shipped.toml")).arg("--out").arg(&grid).output().unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert_eq!(log.lines().filter(|l| l.contains("] cell ") && l.contains("finished earlier")).count(), 4, "{log}");
     // A shipped file that is gone is an error naming it and the command that remakes it.
     std::fs::remove_file(shipped.join("vit.json")).unwrap();
     let o = Command::new(env!("CARGO_BIN_EXE_ablate")).args(["--quiet", "--preset"]).arg(&preset).arg("--out").arg(out.join("broken")).output().unwrap();
