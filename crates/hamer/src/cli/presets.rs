@@ -82,12 +82,13 @@ pub fn model_of(name: &str) -> Option<Config> {
 /// The training configuration called `name` (see [`TRAIN_PRESETS`]).
 ///
 /// - `tiny`: 100 steps of batch 8 at lr 1e-3 (seconds on two cores);
-/// - `cpu_vit`, `cpu_resnet`, `small`, `small_resnet`: the schedule of the ablation's
-///   `cpu` preset (crates/ablate/presets/cpu.toml: 1200 steps of batch 16, lr 1e-4 with
-///   100 warm-up steps and a cosine decay to 5 %, weight decay 1e-4, gradient clip 1);
-///   `cpu_vit` and `cpu_resnet` start their backbones from the shipped 2D keypoint
-///   pretraining (`crates/hamer/pretrained/`, what the ablation's cells start from),
-///   `small` and `small_resnet` from random weights;
+/// - `cpu_vit`, `cpu_resnet`: the schedule of the ablation's `cpu` preset
+///   (crates/ablate/presets/cpu.toml: 1400 steps of batch 16, lr 5e-4 for the head and
+///   0.2x that for the backbone, 100 warm-up steps and a cosine decay to 5 %, weight decay
+///   1e-4, gradient clip 1), their backbones starting from the shipped 2D keypoint
+///   pretraining (`crates/hamer/pretrained/`, what the ablation's cells start from);
+/// - `small`, `small_resnet`: from random weights, 1200 steps of batch 16 at lr 1e-4 for
+///   everything, otherwise as the cpu presets;
 /// - `hamer`, `hamer_resnet50`: the paper's optimiser (AdamW, lr 1e-5, weight decay
 ///   1e-4) on the full-size models; steps and batch size are a starting point for
 ///   one GPU, not the paper's multi-GPU run.
@@ -114,6 +115,7 @@ pub fn train_preset(name: &str) -> Option<TrainConfig> {
     let schedule = match name {
         "tiny" => constant(100, 8, 1e-3, 50, 0, 10),
         "hamer" | "hamer_resnet50" => constant(100_000, 32, 1e-5, 1000, 5000, 100),
+        "cpu_vit" | "cpu_resnet" => Schedule { warmup_steps: 100, decay: LrDecay::Cosine, min_lr_ratio: 0.05, backbone_lr_ratio: 0.2, ..constant(1400, 16, 5e-4, 100, 200, 10) },
         _ => Schedule { warmup_steps: 100, decay: LrDecay::Cosine, min_lr_ratio: 0.05, ..constant(1200, 16, 1e-4, 100, 200, 10) },
     };
     let backbone_init = matches!(name, "cpu_vit" | "cpu_resnet").then(|| shipped_backbone(name));
