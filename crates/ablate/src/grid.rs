@@ -112,7 +112,7 @@ impl<T: serde::de::DeserializeOwned + Serialize> Stage<T> {
         let record_path = dir.join("results.json");
         let run = RunDir::new(&dir);
         let finished = if opts.resume {
-            std::fs::read_to_string(&record_path).ok().and_then(|t| serde_json::from_str::<Record<T>>(&t).ok()).filter(|r| r.config_hash == hash).map(|r| r.body)
+            read_record(&record_path, hash)
         } else {
             if dir.exists() {
                 std::fs::remove_dir_all(&dir).with_context(|| format!("clearing {}", dir.display()))?;
@@ -123,10 +123,22 @@ impl<T: serde::de::DeserializeOwned + Serialize> Stage<T> {
         Ok(Self { dir, run, record_path, finished, resuming })
     }
 
+    /// The record of a finished run of the configuration `hash`, read now (after a child
+    /// process has run the stage).
+    fn finished_now(&self, hash: &str) -> Option<T> {
+        read_record(&self.record_path, hash)
+    }
+
     /// Records a finished run of the configuration `hash`.
     fn finish(&self, hash: String, body: T) -> Result<()> {
         write_atomic(&self.record_path, &serde_json::to_string_pretty(&Record { config_hash: hash, body })?)
     }
+}
+
+/// The body of the record at `path` when it is readable and made for `hash`.
+fn read_record<T: serde::de::DeserializeOwned>(path: &Path, hash: &str) -> Option<T> {
+    let text = std::fs::read_to_string(path).ok()?;
+    serde_json::from_str::<Record<T>>(&text).ok().filter(|r| r.config_hash == hash).map(|r| r.body)
 }
 
 fn slug(row: &str) -> String {
@@ -638,14 +650,14 @@ fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
 /// later cell against the first (the base design) and the fourth (HaMeR) against the third
 /// (+ large model), on each wild domain and threshold
 /// of the "all joints" block, from the same draws of that domain's test images.
-fn compare(seed: u64, tests: &[(Domain, Vec<Sample>)], baseline_row: &str, baseline: &[Hits], cells: &[CellResult], hits: &[Vec<Hits>]) -> Result<Vec<Comparison>> {
+fn compare<'a>(seed: u64, tests: &[(Domain, Vec<Sample>)], baseline_row: &str, baseline: &'a [Hits], cells: &[CellResult], hits: &'a [Vec<Hits>]) -> Result<Vec<Comparison>> {
     let mut out = Vec::new();
     for (domain, samples) in tests.iter().filter(|(d, _)| *d != Domain::Studio) {
         let name = domain.name();
         let mask = bootstrap::valid_masks(samples);
         let keypoints = samples.first().map_or(0, |s| s.keypoints_2d.len());
-        let of = |h: &[Hits]| h.iter().find(|x| x.domain == name).cloned().with_context(|| format!("no per-image scores on {name}"));
-        let rows: Vec<Hits> = std::iter::once(of(baseline)).chain(hits.iter().map(|h| of(h))).collect::<Result<_>>()?;
+        let of = |h: &'a [Hits]| h.iter().find(|x| x.domain == name).with_context(|| format!("no per-image scores on {name}"));
+        let rows: Vec<&Hits> = std::iter::once(of(baseline)).chain(hits.iter().map(|h| of(h))).collect::<Result<_>>()?;
         for t in 0..bootstrap::THRESHOLDS.len() {
             let within: Vec<&[u32]> = rows.iter().map(|h| h.within[t].as_slice()).collect();
             anyhow::ensure!(within.iter().all(|w| w.len() == mask.len()), "per-image scores on {name} do not match its {} test images", mask.len());
@@ -713,8 +725,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         train_in_processes(opts, &jobs)?;
         for &k in &pending {
             let (_, hash, stage) = &plans[k];
-            let reopened = Stage::<CellBody>::open(&Options { resume: true, ..opts.clone() }, &slug(ROWS[k].0), hash)?;
-            let body = reopened.finished.with_context(|| format!("cell {}/4 {} ended without recording its results in {}", k + 1, ROWS[k].0, stage.record_path.display()))?;
+            let body = stage.finished_now(hash).with_context(|| format!("cell {}/4 {} ended without recording its results in {}", k + 1, ROWS[k].0, stage.record_path.display()))?;
             bodies[k] = Some(body);
         }
     } else {
