@@ -8,6 +8,7 @@
 //!   installs MediaPipe's hand models (`models.rs`) for `hamer detect`.
 //! - `test`: `setup` when needed, then the whole workspace's tests.
 //! - `ablate`: the paper's data/model ablation grid (`setup` when needed).
+//! - `bench-detect` (`bench_detect.rs`): the hand detector against the `mediapipe` package.
 //! - `convert-checkpoint` (`convert.rs`): an official HaMeR release to this workspace's
 //!   checkpoint format.
 //!
@@ -20,6 +21,7 @@
 //!
 //! A failed task prints one line, `error: <what>: <cause>: ...`, and exits with code 1.
 mod ablate;
+mod bench_detect;
 mod convert;
 mod models;
 mod setup;
@@ -38,6 +40,8 @@ tasks:
                     install MediaPipe's hand models (from PyPI's mediapipe==0.10.21 wheel)
   test [-- ARGS]    run setup if needed, then `cargo test --workspace [ARGS]`
   ablate [ARGS]     run the data/model ablation grid (see `cargo xtask ablate --help`)
+  bench-detect [--runs N] [--images DIR]
+                    time hand detection + landmark fit against the mediapipe Python package
   convert-checkpoint --ckpt hamer.ckpt --config model_config.yaml --out DIR
                     official HaMeR release -> safetensors checkpoint + config.json
 ";
@@ -60,6 +64,7 @@ fn run() -> Result<()> {
         }
         Some("test") => test::run(&rest),
         Some("ablate") => ablate::run(&rest),
+        Some("bench-detect") => bench_detect::run(&rest),
         Some("convert-checkpoint") => convert::run(&rest),
         Some("-h" | "--help" | "help") | None => {
             print!("{USAGE}");

@@ -18,55 +18,17 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context, Result};
-use sha2::{Digest, Sha256};
 
 use crate::setup::Mode;
 use crate::shell::run_echo;
 
-/// The MediaPipe release whose wheel carries the models.
-pub const MEDIAPIPE_VERSION: &str = "0.10.21";
+use mediapipe_models::{sha256_hex, ModelFile, LICENSE_IN_WHEEL, LICENSE_NAME, MEDIAPIPE_VERSION, MODELS};
 
-/// One model file: its name in the models folder, its path inside the wheel, and what it must be.
-struct ModelFile {
-    name: &'static str,
-    wheel_path: &'static str,
-    sha256: &'static str,
-    size: u64,
-}
-
-const MODELS: [ModelFile; 2] = [
-    ModelFile {
-        name: "palm_detection_full.tflite",
-        wheel_path: "mediapipe/modules/palm_detection/palm_detection_full.tflite",
-        sha256: "1b14e9422c6ad006cde6581a46c8b90dd573c07ab7f3934b5589e7cea3f89a54",
-        size: 2_339_846,
-    },
-    ModelFile {
-        name: "hand_landmark_full.tflite",
-        wheel_path: "mediapipe/modules/hand_landmark/hand_landmark_full.tflite",
-        sha256: "11c272b891e1a99ab034208e23937a8008388cf11ed2a9d776ed3d01d0ba00e3",
-        size: 5_478_917,
-    },
-];
-
-/// The licence file inside the wheel and its name in the models folder.
-const LICENSE_IN_WHEEL: &str = "mediapipe-0.10.21.dist-info/LICENSE";
-const LICENSE_NAME: &str = "LICENSE-mediapipe.txt";
 const README_NAME: &str = "README.md";
 
 /// The models folder (see the module docs).
 pub fn models_dir() -> Result<PathBuf> {
-    let var = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
-    if let Some(dir) = var("HAMER_MODELS") {
-        return Ok(dir);
-    }
-    if let Some(data) = var("XDG_DATA_HOME") {
-        return Ok(data.join("hamer").join("models"));
-    }
-    if let Some(home) = var("HOME") {
-        return Ok(home.join(".local").join("share").join("hamer").join("models"));
-    }
-    bail!("no folder for the hand models: set HAMER_MODELS (or XDG_DATA_HOME or HOME)")
+    mediapipe_models::default_dir().context("no folder for the hand models: set HAMER_MODELS (or XDG_DATA_HOME or HOME)")
 }
 
 /// Installs the models into [`models_dir`] unless they are already there; `python` is the
@@ -119,7 +81,7 @@ fn install_from_wheel(wheel: &Path, dir: &Path) -> Result<()> {
         if found != m.sha256 {
             bail!("{} in {} has sha256 {found}, expected {}", m.wheel_path, wheel.display(), m.sha256);
         }
-        files.push((m.name, bytes));
+        files.push((m.file_name, bytes));
     }
     files.push((LICENSE_NAME, read(LICENSE_IN_WHEEL)?));
     files.push((README_NAME, readme_text().into_bytes()));
@@ -147,14 +109,14 @@ fn find_wheel(dir: &Path) -> Result<PathBuf> {
 
 /// Whether every file is present and the models have their expected sizes (no hashing).
 fn sizes_match(dir: &Path) -> bool {
-    MODELS.iter().all(|m| std::fs::metadata(dir.join(m.name)).is_ok_and(|md| md.len() == m.size))
+    MODELS.iter().all(|m| std::fs::metadata(dir.join(m.file_name)).is_ok_and(|md| md.len() == m.size))
         && dir.join(LICENSE_NAME).is_file()
         && dir.join(README_NAME).is_file()
 }
 
 /// Whether `dir` holds model `m` with the right sha256; says so when a file is there but wrong.
 fn model_ok(dir: &Path, m: &ModelFile) -> bool {
-    let path = dir.join(m.name);
+    let path = dir.join(m.file_name);
     match std::fs::read(&path) {
         Ok(bytes) => {
             let found = sha256_hex(&bytes);
@@ -167,14 +129,10 @@ fn model_ok(dir: &Path, m: &ModelFile) -> bool {
     }
 }
 
-fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
-}
-
 fn readme_text() -> String {
     let mut rows = String::new();
     for m in &MODELS {
-        rows.push_str(&format!("| `{}` | `{}` | {} |\n", m.name, m.wheel_path, m.sha256));
+        rows.push_str(&format!("| `{}` | `{}` | {} |\n", m.file_name, m.wheel_path, m.sha256));
     }
     format!(
         "# Hand models (MediaPipe)\n\n\
@@ -230,7 +188,7 @@ mod tests {
     fn the_readme_lists_both_models_and_the_licence() {
         let text = readme_text();
         for m in &MODELS {
-            assert!(text.contains(m.name) && text.contains(m.sha256));
+            assert!(text.contains(m.file_name) && text.contains(m.sha256));
         }
         assert!(text.contains("Apache License 2.0") && text.contains(LICENSE_NAME));
     }

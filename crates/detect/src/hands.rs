@@ -263,6 +263,49 @@ impl HandDetector {
     }
 }
 
+/// [`suppress_duplicates`]' default: two hands whose corresponding landmarks are on average
+/// closer than this fraction of the better hand's box diagonal are one hand.
+pub const DUPLICATE_LANDMARK_DISTANCE: f32 = 0.2;
+
+/// Drops hands that repeat a better one: a hand is a duplicate of a kept, higher-scoring hand
+/// when the mean distance between their corresponding landmarks is below `max_distance` times
+/// the kept hand's box diagonal, whatever sides the two were given (a hand seen twice, once as
+/// a left and once as a right hand, is the duplicate HaMeR's users meet with two keypoint
+/// detections of one hand). Two distinct hands, even touching or overlapping, do not share
+/// their landmarks' positions, so they stay. Scores rank by presence, then palm score; the
+/// survivors keep their order.
+///
+/// MediaPipe's own graph only de-duplicates hand regions before the landmark model (IoU 0.5,
+/// [`REGION_ASSOCIATION_IOU`]); two regions can still converge on one hand, which this step
+/// removes. [`HandDetector::detect`] does not apply it, so its answers stay MediaPipe's.
+pub fn suppress_duplicates(hands: Vec<Hand>, max_distance: f32) -> Vec<Hand> {
+    let mut order: Vec<usize> = (0..hands.len()).collect();
+    order.sort_by(|&a, &b| {
+        let key = |h: &Hand| (h.score, h.palm_score);
+        key(&hands[b]).partial_cmp(&key(&hands[a])).unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let mut keep = vec![false; hands.len()];
+    let mut kept: Vec<usize> = Vec::new();
+    for i in order {
+        let duplicate = kept.iter().any(|&k| {
+            let [x0, y0, x1, y1] = hands[k].bbox;
+            let diagonal = (x1 - x0).hypot(y1 - y0);
+            mean_landmark_distance(&hands[i], &hands[k]) < max_distance * diagonal
+        });
+        if !duplicate {
+            keep[i] = true;
+            kept.push(i);
+        }
+    }
+    hands.into_iter().zip(keep).filter_map(|(h, k)| k.then_some(h)).collect()
+}
+
+/// Mean distance between corresponding landmarks, pixels.
+fn mean_landmark_distance(a: &Hand, b: &Hand) -> f32 {
+    let sum: f32 = a.keypoints_2d.iter().zip(&b.keypoints_2d).map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1])).sum();
+    sum / NUM_LANDMARKS as f32
+}
+
 /// Reads a model and checks its input and output tensors.
 fn load(model: &'static str, path: &Path, input: &[i64], outputs: &[(&str, &[i64])], device: Device) -> Result<Interpreter, DetectError> {
     let m = Model::read(path).map_err(|source| DetectError::Load { model, source })?;
@@ -320,6 +363,36 @@ mod tests {
             assert!(matches!(o.validate(), Err(DetectError::Options(_))), "{o:?}");
         }
         assert!(Options::mediapipe_defaults().validate().is_ok());
+    }
+
+    fn hand_at(offset: f32, right: bool, score: f32) -> Hand {
+        let keypoints_2d: [[f32; 2]; NUM_LANDMARKS] = std::array::from_fn(|i| [offset + 5.0 * (i % 5) as f32, 4.0 * (i / 5) as f32]);
+        Hand {
+            keypoints_2d,
+            z: [0.0; NUM_LANDMARKS],
+            world_keypoints: [[0.0; 3]; NUM_LANDMARKS],
+            right,
+            handedness_score: 0.9,
+            score,
+            palm_score: 0.8,
+            bbox: extent(&keypoints_2d),
+        }
+    }
+
+    #[test]
+    fn duplicates_of_one_hand_are_suppressed_distinct_hands_kept() {
+        // The box is 20 x 16 (diagonal 25.6): 0.2 of it is 5.1 pixels.
+        let hands = vec![
+            hand_at(0.0, true, 0.7),
+            hand_at(1.0, false, 0.9), // the same hand again, other side, better score
+            hand_at(12.0, true, 0.8), // overlapping the first box, landmarks 12 px away: a hand
+            hand_at(100.0, false, 0.6),
+        ];
+        let kept = suppress_duplicates(hands.clone(), DUPLICATE_LANDMARK_DISTANCE);
+        assert_eq!(kept, vec![hands[1].clone(), hands[2].clone(), hands[3].clone()]);
+        // Nothing is a duplicate of itself at distance zero, nor with a zero threshold.
+        assert_eq!(suppress_duplicates(hands.clone(), 0.0), hands);
+        assert!(suppress_duplicates(Vec::new(), DUPLICATE_LANDMARK_DISTANCE).is_empty());
     }
 
     #[test]

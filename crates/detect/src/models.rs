@@ -4,7 +4,8 @@
 //! (`mediapipe/modules/palm_detection/palm_detection_full.tflite` and
 //! `mediapipe/modules/hand_landmark/hand_landmark_full.tflite`, Apache-2.0). `cargo xtask
 //! setup` installs them into [`default_dir`]: `$HAMER_MODELS` if set, else
-//! `$XDG_DATA_HOME/hamer/models`, else `$HOME/.local/share/hamer/models`. [`HandModels::locate`]
+//! `$XDG_DATA_HOME/hamer/models`, else `$HOME/.local/share/hamer/models` (the facts about the
+//! files live in the pure `mediapipe-models` crate, shared with `xtask`). [`HandModels::locate`]
 //! finds them there (or in a folder the user names) and checks their sha256, so a truncated
 //! download or a different release is reported before any tensor is computed.
 //!
@@ -18,29 +19,8 @@
 use std::io;
 use std::path::{Path, PathBuf};
 
-use sha2::{Digest, Sha256};
-
-/// The MediaPipe release whose wheel carries the models.
-pub const MEDIAPIPE_VERSION: &str = "0.10.21";
-
-/// One model file of the wheel: its file name and the sha256 of its bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ModelFile {
-    pub file_name: &'static str,
-    pub sha256: &'static str,
-}
-
-/// MediaPipe's palm detector (`palm_detection_full`, 192x192 input).
-pub const PALM_DETECTION: ModelFile = ModelFile {
-    file_name: "palm_detection_full.tflite",
-    sha256: "1b14e9422c6ad006cde6581a46c8b90dd573c07ab7f3934b5589e7cea3f89a54",
-};
-
-/// MediaPipe's hand landmark model (`hand_landmark_full`, 224x224 input).
-pub const HAND_LANDMARK: ModelFile = ModelFile {
-    file_name: "hand_landmark_full.tflite",
-    sha256: "11c272b891e1a99ab034208e23937a8008388cf11ed2a9d776ed3d01d0ba00e3",
-};
+pub use mediapipe_models::{ModelFile, HAND_LANDMARK, MEDIAPIPE_VERSION, PALM_DETECTION};
+use mediapipe_models::sha256_hex;
 
 /// A model file that is absent, unreadable or not the expected one.
 #[derive(Debug, thiserror::Error)]
@@ -72,17 +52,7 @@ pub enum ModelError {
 /// # Errors
 /// [`ModelError::NoFolder`] when none of `HAMER_MODELS`, `XDG_DATA_HOME` and `HOME` is set.
 pub fn default_dir() -> Result<PathBuf, ModelError> {
-    let var = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
-    if let Some(dir) = var("HAMER_MODELS") {
-        return Ok(dir);
-    }
-    if let Some(data) = var("XDG_DATA_HOME") {
-        return Ok(data.join("hamer").join("models"));
-    }
-    if let Some(home) = var("HOME") {
-        return Ok(home.join(".local").join("share").join("hamer").join("models"));
-    }
-    Err(ModelError::NoFolder)
+    mediapipe_models::default_dir().ok_or(ModelError::NoFolder)
 }
 
 /// The two verified model files of the pipeline.
@@ -123,10 +93,6 @@ fn verify(dir: &Path, model: &ModelFile) -> Result<PathBuf, ModelError> {
         return Err(ModelError::Altered { path, expected: model.sha256, found });
     }
     Ok(path)
-}
-
-fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 #[cfg(test)]

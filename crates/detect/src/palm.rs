@@ -249,13 +249,21 @@ pub fn decode(raw_boxes: &[f32], raw_scores: &[f32], anchors: &[Anchor], opts: &
 /// Intersection over union of two detections' boxes (`INTERSECTION_OVER_UNION` of
 /// `NonMaxSuppressionCalculator`); 0 when they do not overlap.
 pub fn iou(a: &Detection, b: &Detection) -> f32 {
-    let ix = (a.xmin + a.width).min(b.xmin + b.width) - a.xmin.max(b.xmin);
-    let iy = (a.ymin + a.height).min(b.ymin + b.height) - a.ymin.max(b.ymin);
+    iou_xywh([a.xmin, a.ymin, a.width, a.height], [b.xmin, b.ymin, b.width, b.height])
+}
+
+/// Intersection over union of two axis-aligned boxes given as `[x0, y0, width, height]`, in
+/// MediaPipe's `OverlapSimilarity` arithmetic; 0 when they do not overlap.
+pub(crate) fn iou_xywh(a: [f32; 4], b: [f32; 4]) -> f32 {
+    let [ax, ay, aw, ah] = a;
+    let [bx, by, bw, bh] = b;
+    let ix = (ax + aw).min(bx + bw) - ax.max(bx);
+    let iy = (ay + ah).min(by + bh) - ay.max(by);
     if ix < 0.0 || iy < 0.0 {
         return 0.0;
     }
     let inter = ix * iy;
-    let union = a.width * a.height + b.width * b.height - inter;
+    let union = aw * ah + bw * bh - inter;
     if union > 0.0 {
         inter / union
     } else {

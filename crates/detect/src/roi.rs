@@ -164,20 +164,8 @@ pub fn pad_roi(roi: &mut RotatedRect, tensor_width: u32, tensor_height: u32) -> 
 
 /// IoU of two relative rectangles, their rotation ignored (as MediaPipe's association does).
 pub fn iou(a: &NormRect, b: &NormRect) -> f32 {
-    let (ax0, ay0) = (a.x_center - a.width / 2.0, a.y_center - a.height / 2.0);
-    let (bx0, by0) = (b.x_center - b.width / 2.0, b.y_center - b.height / 2.0);
-    let ix = (ax0 + a.width).min(bx0 + b.width) - ax0.max(bx0);
-    let iy = (ay0 + a.height).min(by0 + b.height) - ay0.max(by0);
-    if ix < 0.0 || iy < 0.0 {
-        return 0.0;
-    }
-    let inter = ix * iy;
-    let union = a.width * a.height + b.width * b.height - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
+    let corner = |r: &NormRect| [r.x_center - r.width / 2.0, r.y_center - r.height / 2.0, r.width, r.height];
+    crate::palm::iou_xywh(corner(a), corner(b))
 }
 
 /// Drops every region that a later one overlaps by IoU above `min_similarity` (0.5 in the hand

@@ -91,6 +91,9 @@ pub struct HandReconstruction {
     pub vertices: Vec<[f32; 3]>,
     /// The translation for the user's intrinsics, when given.
     pub intrinsics_camera: Option<IntrinsicsCamera>,
+    /// How the landmark fit went, for hands of [`crate::landmark_fit`]; `None` for the
+    /// network's.
+    pub fit: Option<crate::landmark_fit::FitReport>,
 }
 
 impl HandReconstruction {
@@ -266,6 +269,7 @@ fn finish_hand(
         keypoints_2d_crop,
         vertices,
         intrinsics_camera,
+        fit: None,
     }
 }
 

@@ -10,6 +10,8 @@
 //!   camera, with the [`model::Config`] that names every architectural number.
 //! * [`checkpoint`]: safetensors checkpoints with the official state-dict key names.
 //! * [`inference`]: crops → model → MANO → full-image cameras, as HaMeR's `demo.py`.
+//! * [`landmark_fit`]: the reconstruction that needs no checkpoint: MANO fitted to a landmark
+//!   detector's keypoints (`hamer reconstruct --method fit`).
 //! * [`output`]: the documents `hamer reconstruct` writes ([`output::HandOutput`] per hand,
 //!   [`output::RunSummary`] per run), typed, versioned and documented field by field.
 //! * [`evaluate`]: scoring a model on labelled samples (the paper's metrics via
@@ -22,6 +24,7 @@
 pub mod checkpoint;
 pub mod evaluate;
 pub mod inference;
+pub mod landmark_fit;
 pub mod model;
 pub mod output;
 pub mod train;

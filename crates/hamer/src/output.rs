@@ -30,8 +30,8 @@
 //!   "intrinsics_camera": null, "units": "metres", "keypoints_3d": [], "keypoints_2d": [],
 //!   "keypoints_2d_network": [], "vertices": []}"#;
 //! let hand = hamer::output::HandOutput::from_json(text, "a_0.json")?;
-//! assert_eq!((hand.schema_version, hand.camera.focal_length), (1, 195.3));
-//! let newer = text.replace(r#""schema_version": 1"#, r#""schema_version": 2"#);
+//! assert_eq!((hand.schema_version, hand.method.as_str(), hand.camera.focal_length), (1, "network", 195.3));
+//! let newer = text.replace(r#""schema_version": 1"#, r#""schema_version": 3"#);
 //! assert!(hamer::output::HandOutput::from_json(&newer, "a_0.json").is_err());
 //! # Ok::<(), hamer::output::OutputError>(())
 //! ```
@@ -44,14 +44,24 @@ use crate::inference::HandReconstruction;
 use crate::model::Config;
 
 /// Version of the documents of this module; raised whenever a field changes meaning, type
-/// or name, or goes away (adding a field keeps it).
-pub const SCHEMA_VERSION: u32 = 1;
+/// or name, or goes away (adding a field keeps it). Version 2 added `method` and `fit` (the
+/// checkpoint-free landmark fit) and made the run's `checkpoint` and `config` optional; a
+/// version-1 document reads as a version-2 one of method `network`.
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// The oldest version [`HandOutput::from_json`] and [`RunSummary::from_json`] read.
+pub const OLDEST_READABLE_VERSION: u32 = 1;
+
+/// [`HandOutput::method`] of a hand reconstructed by the network.
+pub const METHOD_NETWORK: &str = "network";
+/// [`HandOutput::method`] of a hand fitted to a detector's landmarks ([`crate::landmark_fit`]).
+pub const METHOD_FIT: &str = "fit";
 
 /// What [`HandOutput::units`] says, for a reader who has only the file.
 pub const UNITS: &str = "metres in the camera frame (x right, y down, z forward); keypoints_2d in image pixels";
 
 /// What [`ManoOutput::frame`] says.
-pub const MANO_FRAME: &str = "right-hand MANO model, as predicted (a left hand is the x-mirror of this right hand)";
+pub const MANO_FRAME: &str = "right-hand MANO model (a left hand is the x-mirror of this right hand)";
 
 /// Errors of reading a document of this module.
 #[derive(Debug, thiserror::Error)]
@@ -68,8 +78,8 @@ pub enum OutputError {
         #[source]
         source: serde_json::Error,
     },
-    #[error("{path} has schema_version {found}; this program reads version {expected}")]
-    Version { path: PathBuf, found: u32, expected: u32 },
+    #[error("{path} has schema_version {found}; this program reads versions {oldest} to {newest}")]
+    Version { path: PathBuf, found: u32, oldest: u32, newest: u32 },
 }
 
 /// One hand of one image: `<stem>_<k>.json`.
@@ -84,15 +94,23 @@ pub struct HandOutput {
     /// `true` for a right hand; left hands were reconstructed as right hands from the
     /// mirrored image and mirrored back.
     pub right: bool,
+    /// How the hand was reconstructed: [`METHOD_NETWORK`] (HaMeR's network) or [`METHOD_FIT`]
+    /// (the hand model fitted to a detector's landmarks, no network).
+    #[serde(default = "method_network")]
+    pub method: String,
+    /// For [`METHOD_FIT`], how well the fit went; `null` for the network.
+    #[serde(default)]
+    pub fit: Option<crate::landmark_fit::FitReport>,
     /// The hand's box `[x0, y0, x1, y1]` in image pixels, as given (boxes file, keypoint
     /// extent, or `[0, 0, W, H]` for a whole image).
     pub bbox: [f32; 4],
     /// Where the network's 256x256 crop came from.
     pub crop: CropOutput,
-    /// The MANO parameters the network predicted.
+    /// The MANO parameters the network predicted, or the fit found.
     pub mano: ManoOutput,
     /// The network's weak-perspective crop camera `(s, tx, ty)` (scale relative to the crop,
-    /// translation in MANO units; right-hand frame, as predicted).
+    /// translation in MANO units; right-hand frame, as predicted); for [`METHOD_FIT`] the crop
+    /// camera that gives the fitted `cam_t_full`.
     pub pred_cam: [f32; 3],
     /// Translation of the (right-hand, as predicted) mesh for the crop camera: `(tx, ty,
     /// 2·f/(256·s))` with f = [`CameraOutput::crop_focal_length`], metres.
@@ -113,7 +131,8 @@ pub struct HandOutput {
     pub keypoints_2d: Vec<[f32; 2]>,
     /// The network's own 2D keypoints (crop camera) mapped back through the crop warp, image
     /// pixels in OpenCV's pixel-index convention (pixel `i`'s centre at coordinate `i`), as
-    /// HaMeR's crop uses.
+    /// HaMeR's crop uses; for [`METHOD_FIT`] the detector's landmarks the fit aimed at, in
+    /// the same convention.
     pub keypoints_2d_network: Vec<[f32; 2]>,
     /// The 778 MANO vertices, metres, camera orientation, WITHOUT the translation (add
     /// [`CameraOutput::cam_t_full`]), on the hand's own side; faces are MANO's (mirrored,
@@ -135,7 +154,7 @@ pub struct CropOutput {
     pub image_size: [f32; 2],
 }
 
-/// The predicted MANO parameters (right-hand model, see [`MANO_FRAME`]).
+/// The MANO parameters (right-hand model, see [`MANO_FRAME`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ManoOutput {
     /// [`MANO_FRAME`].
@@ -211,17 +230,24 @@ pub enum IntrinsicsFit {
 pub struct RunSummary {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
-    /// The checkpoint's path, as given.
-    pub checkpoint: String,
-    /// The model config the checkpoint was built with.
-    pub config: Config,
+    /// [`METHOD_NETWORK`] or [`METHOD_FIT`], for every hand of the run.
+    #[serde(default = "method_network")]
+    pub method: String,
+    /// Where the hands came from: `detector` (MediaPipe Hands), `boxes` (a boxes file),
+    /// `keypoints` (a keypoint file) or `whole_image`.
+    #[serde(default)]
+    pub hands_from: String,
+    /// The checkpoint's path, as given; `null` for [`METHOD_FIT`].
+    pub checkpoint: Option<String>,
+    /// The model config the checkpoint was built with; `null` for [`METHOD_FIT`].
+    pub config: Option<Config>,
     /// The MANO model: a file path as given, or `builtin`.
     pub mano: String,
     /// The device, as given (`cpu`, `cuda`, `cuda:N`).
     pub device: String,
     /// Box padding factor.
     pub rescale_factor: f32,
-    /// Hands per network batch.
+    /// Hands per network batch (unused by [`METHOD_FIT`]).
     pub batch_size: usize,
     /// `--intrinsics` as `[fx, fy, cx, cy]`, pixels; `null` without.
     pub intrinsics: Option<[f64; 4]>,
@@ -287,6 +313,8 @@ impl HandOutput {
             image: image.display().to_string(),
             hand_index,
             right: hand.crop.right,
+            method: if hand.fit.is_some() { METHOD_FIT } else { METHOD_NETWORK }.into(),
+            fit: hand.fit,
             bbox,
             crop: CropOutput {
                 box_center: hand.crop.box_center,
@@ -324,8 +352,9 @@ impl HandOutput {
     ///
     /// # Errors
     /// [`OutputError::Json`] when `text` is not such a document, [`OutputError::Version`]
-    /// when it has another [`SCHEMA_VERSION`] (checked first, so a newer document with
-    /// changed fields is reported as newer rather than as malformed).
+    /// when its version is not from [`OLDEST_READABLE_VERSION`] to [`SCHEMA_VERSION`] (checked
+    /// first, so a newer document with changed fields is reported as newer rather than as
+    /// malformed).
     pub fn from_json(text: &str, name: impl AsRef<Path>) -> Result<Self, OutputError> {
         from_json(text, name.as_ref())
     }
@@ -378,10 +407,19 @@ fn from_json<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<
         schema_version: u32,
     }
     let Versioned { schema_version } = serde_json::from_str(text).map_err(json)?;
-    if schema_version != SCHEMA_VERSION {
-        return Err(OutputError::Version { path: path.into(), found: schema_version, expected: SCHEMA_VERSION });
+    if !(OLDEST_READABLE_VERSION..=SCHEMA_VERSION).contains(&schema_version) {
+        return Err(OutputError::Version {
+            path: path.into(),
+            found: schema_version,
+            oldest: OLDEST_READABLE_VERSION,
+            newest: SCHEMA_VERSION,
+        });
     }
     serde_json::from_str(text).map_err(json)
+}
+
+fn method_network() -> String {
+    METHOD_NETWORK.into()
 }
 
 fn axis_angle(m: &[[f32; 3]; 3]) -> [f64; 3] {

@@ -283,7 +283,7 @@ fn image_folders_odd_pixel_formats_and_default_boxes() {
     std::fs::write(images.join("notes.txt"), "not an image").unwrap();
     let out = t.root.join("out");
     let result = hamer(&[
-        "reconstruct",
+        "reconstruct", "--whole-image",
         "--checkpoint",
         s(&t.ckpt),
         "--images",
@@ -332,8 +332,9 @@ fn round_trip_through_the_library_types(out: &Path, right: &Value) {
     let path = out.join("right_0.json");
     let text = std::fs::read_to_string(&path).unwrap();
     let hand = HandOutput::read(&path).unwrap();
-    assert_eq!((hand.schema_version, SCHEMA_VERSION), (1, 1));
-    assert_eq!(right["schema_version"].as_u64(), Some(1));
+    assert_eq!((hand.schema_version, SCHEMA_VERSION), (2, 2));
+    assert_eq!(right["schema_version"].as_u64(), Some(2));
+    assert_eq!((hand.method.as_str(), hand.fit), ("network", None));
     assert_eq!(to_json_text(&hand), text);
     assert!(hand.right && hand.hand_index == 0 && hand.image.ends_with("right.png"));
     assert_eq!((hand.vertices.len(), hand.keypoints_3d.len(), hand.mano.hand_pose.len()), (778, 21, 15));
@@ -344,16 +345,26 @@ fn round_trip_through_the_library_types(out: &Path, right: &Value) {
     let summary_text = std::fs::read_to_string(&summary_path).unwrap();
     let summary = RunSummary::read(&summary_path).unwrap();
     assert_eq!(to_json_text(&summary), summary_text);
-    assert_eq!((summary.schema_version, summary.num_hands, summary.images.len()), (1, 2, 2));
+    assert_eq!((summary.schema_version, summary.num_hands, summary.images.len()), (2, 2, 2));
+    assert_eq!((summary.method.as_str(), summary.hands_from.as_str()), ("network", "boxes"));
+    assert!(summary.checkpoint.is_some() && summary.config.is_some());
     assert_eq!(summary.images[0].hands[0].files[0], "right_0.json");
     assert_eq!(summary.intrinsics, Some([300.0, 300.0, 100.0, 80.0]));
-    // A document of another version is refused by name, not misread.
-    let newer = text.replacen("\"schema_version\": 1", "\"schema_version\": 2", 1);
+    // A document of a newer version is refused by name, not misread; version 1 (before the
+    // landmark fit) still reads, as the network's.
+    let newer = text.replacen("\"schema_version\": 2", "\"schema_version\": 3", 1);
     assert_ne!(newer, text);
     let err = HandOutput::from_json(&newer, "right_0.json").unwrap_err();
-    assert!(matches!(err, OutputError::Version { found: 2, expected: 1, .. }), "{err}");
+    assert!(matches!(err, OutputError::Version { found: 3, oldest: 1, newest: 2, .. }), "{err}");
+    let mut old: Value = serde_json::from_str(&text).unwrap();
+    let fields = old.as_object_mut().unwrap();
+    fields.remove("method");
+    fields.remove("fit");
+    fields.insert("schema_version".into(), 1.into());
+    let old = HandOutput::from_json(&old.to_string(), "right_0.json").unwrap();
+    assert_eq!((old.schema_version, old.method.as_str(), &old.vertices), (1, "network", &hand.vertices));
     assert!(err.to_string().contains("right_0.json"), "{err}");
-    let err = HandOutput::from_json("{\"schema_version\": 1}", "bare.json").unwrap_err();
+    let err = HandOutput::from_json("{\"schema_version\": 2}", "bare.json").unwrap_err();
     assert!(matches!(err, OutputError::Json { .. }) && err.to_string().contains("bare.json"), "{err}");
 }
 
@@ -389,7 +400,7 @@ fn bad_inputs_are_clear_errors_and_write_nothing() {
     // A corrupt image after a good one: nothing is written for the good one either.
     assert_fails(
         &[
-            "reconstruct",
+            "reconstruct", "--whole-image",
             "--checkpoint",
             ckpt,
             "--images",
@@ -403,7 +414,7 @@ fn bad_inputs_are_clear_errors_and_write_nothing() {
     );
     assert_fails(
         &[
-            "reconstruct",
+            "reconstruct", "--whole-image",
             "--checkpoint",
             ckpt,
             "--images",
@@ -416,7 +427,7 @@ fn bad_inputs_are_clear_errors_and_write_nothing() {
     );
     assert_fails(
         &[
-            "reconstruct",
+            "reconstruct", "--whole-image",
             "--checkpoint",
             ckpt,
             "--images",
@@ -480,7 +491,7 @@ fn bad_inputs_are_clear_errors_and_write_nothing() {
     let broken = t.root.join("broken.safetensors");
     Tensor::write_safetensors(&tensors, &broken).unwrap();
     let args = [
-        "reconstruct",
+        "reconstruct", "--whole-image",
         "--checkpoint",
         s(&broken),
         "--config",
@@ -499,7 +510,7 @@ fn bad_inputs_are_clear_errors_and_write_nothing() {
     std::fs::write(&cfg_path, cfg.to_string()).unwrap();
     assert_fails(
         &[
-            "reconstruct",
+            "reconstruct", "--whole-image",
             "--checkpoint",
             ckpt,
             "--config",
@@ -515,7 +526,7 @@ fn bad_inputs_are_clear_errors_and_write_nothing() {
     // Bad intrinsics and a left-hand MANO file are refused up front.
     assert_fails(
         &[
-            "reconstruct",
+            "reconstruct", "--whole-image",
             "--checkpoint",
             ckpt,
             "--images",

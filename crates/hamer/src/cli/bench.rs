@@ -6,10 +6,14 @@
 //! - `synth`: synthetic-world generation samples/s per domain (rayon);
 //! - `loader`: training-batch samples/s (crop + augment + batch) from an in-memory set;
 //! - `train`: trainer samples/s (optimizer steps/s x batch) of training presets, timed
-//!   through the trainer itself ([`hamer::train::run`]).
+//!   through the trainer itself ([`hamer::train::run`]);
+//! - `detect`: photos to hands (MediaPipe Hands on the TFLite executor) and to fitted 3D
+//!   hands ([`hamer::landmark_fit`]), per image and per hand; `cargo xtask bench-detect` runs
+//!   it beside the `mediapipe` Python package on the same images.
 //!
 //! Each prints the machine first (cores, CPU model, thread counts, load average).
 
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -34,6 +38,8 @@ pub enum Mode {
     Loader,
     /// Training steps of the CPU presets, per preset and batch size.
     Train,
+    /// Hand detection and the landmark fit on photos, per image and per hand.
+    Detect,
 }
 
 /// Throughput benchmarks: network forward pass (default), data generation, loader, training.
@@ -55,6 +61,13 @@ pub enum Mode {
 /// term on, as in the presets); the first step of each call is a warm-up. Step times
 /// come from the trainer's own log (metrics.jsonl, every step); the median step time
 /// gives steps/s and samples/s = steps/s x batch.
+///
+/// `--mode detect`: per image of `--images`, one warm-up call, then `--runs` timed calls of
+/// the detector (palm detector + landmark model, MediaPipe's defaults) and of the detector
+/// followed by the landmark fit of every hand (built-in hand); medians per image, and the
+/// sums over images divided by the hands found (ms per hand). `--json FILE` also writes the
+/// numbers; `--reference FILE` prints the `mediapipe` package's numbers for the same images
+/// beside them (`cargo xtask bench-detect` runs both).
 #[derive(Debug, Args)]
 #[command(
     after_help = "Examples:\n  hamer bench                       # ViT-H + head, batch 1 and 8, 3 runs\n  hamer bench --preset small --batch-sizes 1,8,32 --runs 5\n  hamer bench --mode synth --count 32 --runs 3\n  hamer bench --mode loader --batch-sizes 16,64\n  hamer bench --mode train --train-presets micro,cpu_resnet,cpu_vit --batch-sizes 16"
@@ -101,6 +114,19 @@ pub struct BenchArgs {
     /// Device: cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// Photos of --mode detect (files or one folder).
+    #[arg(long, value_name = "FILES|DIR", num_args = 1..)]
+    images: Vec<PathBuf>,
+    /// Folder of the hand models (--mode detect; default: where `cargo xtask setup` puts them).
+    #[arg(long, value_name = "DIR")]
+    models: Option<PathBuf>,
+    /// Also write the numbers of --mode detect as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// --mode detect: the JSON of the `mediapipe` package's run on the same images
+    /// (crates/detect/bench/mediapipe_hands.py), to print beside ours with the ratio.
+    #[arg(long, value_name = "FILE")]
+    reference: Option<PathBuf>,
 }
 
 /// Peak resident set size of this process in MiB (`VmHWM`), when the kernel reports it.
@@ -162,6 +188,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         Mode::Synth => synth(&args),
         Mode::Loader => loader(&args),
         Mode::Train => train_steps(&args),
+        Mode::Detect => detect(&args),
     }
 }
 
@@ -452,4 +479,117 @@ mod tests {
         );
         assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), 2.5);
     }
+}
+
+/// `--mode detect`.
+fn detect(args: &BenchArgs) -> anyhow::Result<()> {
+    use data::boxes::HandBox;
+    use data::preprocess::{load_rgb, CropInfo, DEFAULT_RESCALE_FACTOR};
+    use detect::hands::{HandDetector, Options};
+    use hamer::landmark_fit::{LandmarkFitter, Landmarks};
+
+    if args.images.is_empty() {
+        bail!("--mode detect needs --images");
+    }
+    let paths = super::image_paths(&args.images)?;
+    let device = torch_env::device::parse_device(&args.device)?;
+    let models = detect::models::HandModels::locate(args.models.as_deref()).context("cannot find the hand models")?;
+    let detector = HandDetector::new(&models, device)?;
+    let fitter = LandmarkFitter::new(&mano::ManoModel::builtin(mano::Side::Right))?;
+    let opts = Options::mediapipe_defaults();
+    let fit_all = |image: &image::RgbImage, hands: &[detect::hands::Hand]| -> anyhow::Result<usize> {
+        let mut fitted = 0;
+        for hand in hands {
+            let Ok(hand_box) = HandBox::new(hand.bbox, hand.right) else { continue };
+            let crop = CropInfo::new(&hand_box, image.width(), image.height(), DEFAULT_RESCALE_FACTOR)?;
+            fitter.fit(&Landmarks::from_detection(hand), &crop, None)?;
+            fitted += 1;
+        }
+        Ok(fitted)
+    };
+    println!("{}", machine());
+    println!("\n| image | size | hands | detect (ms, median) | detect + fit (ms, median) |");
+    println!("|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    let (mut total_detect, mut total_both, mut total_hands) = (0.0, 0.0, 0usize);
+    for path in &paths {
+        let image = load_rgb(path)?;
+        let hands = detector.detect(&image, &opts)?; // warm-up
+        fit_all(&image, &hands)?;
+        let mut detect_ms = Vec::with_capacity(args.runs);
+        let mut both_ms = Vec::with_capacity(args.runs);
+        for _ in 0..args.runs {
+            let t = Instant::now();
+            detector.detect(&image, &opts)?;
+            detect_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            let t = Instant::now();
+            let found = detector.detect(&image, &opts)?;
+            fit_all(&image, &found)?;
+            both_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let (d, b) = (median(&mut detect_ms), median(&mut both_ms));
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        println!("| {name} | {}x{} | {} | {d:.1} | {b:.1} |", image.width(), image.height(), hands.len());
+        total_detect += d;
+        total_both += b;
+        total_hands += hands.len();
+        rows.push(serde_json::json!({"image": name, "width": image.width(), "height": image.height(),
+            "hands": hands.len(), "detect_ms": d, "detect_fit_ms": b}));
+    }
+    let n = paths.len() as f64;
+    let per_hand = |total: f64| if total_hands > 0 { total / total_hands as f64 } else { f64::NAN };
+    println!(
+        "\n{} images, {total_hands} hands: detect {:.1} ms per image, {:.1} ms per hand; detect + fit {:.1} ms per image, {:.1} ms per hand",
+        paths.len(),
+        total_detect / n,
+        per_hand(total_detect),
+        total_both / n,
+        per_hand(total_both)
+    );
+    if let Some(path) = &args.json {
+        let doc = serde_json::json!({
+            "machine": machine(),
+            "runs": args.runs,
+            "images": rows,
+            "hands": total_hands,
+            "detect_ms_per_image": total_detect / n,
+            "detect_ms_per_hand": per_hand(total_detect),
+            "detect_fit_ms_per_image": total_both / n,
+            "detect_fit_ms_per_hand": per_hand(total_both),
+        });
+        outfile::write(path, serde_json::to_string_pretty(&doc)? + "\n")?;
+    }
+    if let Some(path) = &args.reference {
+        compare_with_reference(path, &rows, total_detect, total_hands)?;
+    }
+    Ok(())
+}
+
+/// Prints our per-image detection times beside MediaPipe's (the reference JSON), and the
+/// ratios of the totals.
+fn compare_with_reference(path: &std::path::Path, ours: &[serde_json::Value], total_ms: f64, hands: usize) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let reference: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let theirs = reference["images"].as_array().with_context(|| format!("{}: no \"images\" list", path.display()))?;
+    println!("\nagainst the mediapipe package {} (same images, same protocol):\n", reference["mediapipe"].as_str().unwrap_or("?"));
+    println!("| image | hands (ours / mediapipe) | ours (ms) | mediapipe (ms) | mediapipe / ours |");
+    println!("|---|---|---|---|---|");
+    let mut their_total = 0.0;
+    let mut their_hands = 0;
+    for row in ours {
+        let name = row["image"].as_str().unwrap_or_default();
+        let Some(other) = theirs.iter().find(|r| r["image"].as_str() == Some(name)) else {
+            bail!("{}: no entry for image {name}", path.display());
+        };
+        let (a, b) = (row["detect_ms"].as_f64().unwrap_or(f64::NAN), other["detect_ms"].as_f64().unwrap_or(f64::NAN));
+        let other_hands = other["hands"].as_u64().unwrap_or(0) as usize;
+        their_total += b;
+        their_hands += other_hands;
+        println!("| {name} | {} / {other_hands} | {a:.1} | {b:.1} | {:.2} |", row["hands"], b / a);
+    }
+    println!(
+        "\ntotal over images: ours {total_ms:.1} ms for {hands} hands, mediapipe {their_total:.1} ms for {their_hands} hands; mediapipe / ours = {:.2} (above 1: ours is faster)",
+        their_total / total_ms
+    );
+    Ok(())
 }

@@ -44,20 +44,14 @@ pub struct ForwardArgs {
 pub fn run(args: ForwardArgs) -> anyhow::Result<()> {
     let device = torch_env::device::parse_device(&args.device)?;
     let config: Option<Config> = args.config.as_deref().map(hamer::model::Config::from_name_or_file).transpose()?;
-    let inputs = Tensor::read_safetensors(&args.input)
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .with_context(|| format!("reading input batch {}", args.input.display()))?;
-    let img = inputs
-        .iter()
-        .find(|(k, _)| k == "img")
-        .map(|(_, t)| t.shallow_clone())
-        .with_context(|| format!("input {} has no tensor `img`", args.input.display()))?;
+    let inputs = super::read_tensors(&args.input, "input batch")?;
+    let img = super::tensor_named(&inputs, "img", &args.input, "the network's input is `img`")?;
     // The network needs no MANO model; the built-in hand keeps the model complete.
     let mano = mano::ManoModel::builtin(mano::Side::Right);
     let model = checkpoint::load(&args.checkpoint, config.as_ref(), &mano, device)
         .with_context(|| format!("loading {}", args.checkpoint.display()))?;
     let out = model
-        .forward_network(&img)
+        .forward_network(img)
         .with_context(|| format!("running the network on {}", args.input.display()))?;
     let tensors: Vec<(&str, Tensor)> = vec![
         ("backbone_features", out.backbone_features),
@@ -78,9 +72,6 @@ pub fn run(args: ForwardArgs) -> anyhow::Result<()> {
             )
         })
         .collect();
-    // tch writes straight to a path: a temporary one beside the target, renamed into place.
-    outfile::write_with_path(&args.out, |tmp| {
-        Tensor::write_safetensors(&tensors, tmp).map_err(std::io::Error::other)
-    })?;
+    super::write_tensors(&args.out, &tensors)?;
     Ok(())
 }

@@ -17,10 +17,11 @@ mod synth;
 mod tflite;
 mod train;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
+use tch::Tensor;
 
 /// HaMeR: 3D hand mesh recovery from one RGB image (Pavlakos et al., CVPR 2024).
 #[derive(Debug, Parser)]
@@ -88,4 +89,29 @@ fn image_paths(args: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
         }
     }
     Ok(args.to_vec())
+}
+
+/// The tensors of a safetensors file; `what` names the file's role in errors.
+fn read_tensors(path: &Path, what: &str) -> anyhow::Result<Vec<(String, Tensor)>> {
+    Tensor::read_safetensors(path).map_err(|e| anyhow::anyhow!("{e}")).with_context(|| format!("reading {what} {}", path.display()))
+}
+
+/// The tensor `name` of `tensors` (read from `path`); the error lists what the file holds
+/// and what was expected (`expected`, e.g. "the model's inputs: input_1").
+fn tensor_named<'a>(tensors: &'a [(String, Tensor)], name: &str, path: &Path, expected: &str) -> anyhow::Result<&'a Tensor> {
+    tensors.iter().find(|(k, _)| k == name).map(|(_, t)| t).with_context(|| {
+        let keys: Vec<&str> = tensors.iter().map(|(k, _)| k.as_str()).collect();
+        format!(
+            "{} has no tensor `{name}` ({expected}; the file holds: {})",
+            path.display(),
+            if keys.is_empty() { "nothing".to_string() } else { keys.join(", ") }
+        )
+    })
+}
+
+/// Writes tensors as safetensors, atomically: tch writes straight to a path, so a temporary
+/// one beside the target is renamed into place.
+fn write_tensors<S: AsRef<str>>(path: &Path, tensors: &[(S, Tensor)]) -> anyhow::Result<()> {
+    outfile::write_with_path(path, |tmp| Tensor::write_safetensors(tensors, tmp).map_err(std::io::Error::other))?;
+    Ok(())
 }

@@ -1,10 +1,15 @@
 //! `hamer reconstruct`: 3D hands from images, as HaMeR's `demo.py`, with per-hand
 //! JSON results, optional OBJ meshes and ray-traced renders (crates/render).
 //!
+//! Hands come from MediaPipe Hands (crates/detect) unless boxes or keypoints are given;
+//! they are reconstructed by HaMeR's network (`--method network`, with a checkpoint) or by
+//! fitting the hand model to the detector's landmarks (`--method fit`, [`hamer::landmark_fit`],
+//! no checkpoint).
+//!
 //! The run has four phases so that a bad input never leaves partial output:
-//! 1. read the model, every image and every box, and build all crops (any
-//!    unreadable image or bad box stops the run here, before anything is written);
-//! 2. the network on all crops, in batches;
+//! 1. read the model, every image and every box (detecting hands where asked), and build all
+//!    crops (any unreadable image or bad box stops the run here, before anything is written);
+//! 2. the network on all crops, in batches, or the landmark fit of every hand;
 //! 3. every output file is produced in memory: the JSON documents of
 //!    [`hamer::output`], OBJ meshes, and PNGs drawn by [`render::figure_views`];
 //! 4. the files are written, each atomically (`outfile`); if a write fails, the
@@ -14,13 +19,18 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use data::boxes::{load_boxes_json, load_keypoint_boxes, HandBox, KeypointBoxes};
 use data::camera::Intrinsics;
 use hamer::checkpoint;
+use data::preprocess::{load_rgb, preprocess_hand, CropInfo, HandCrop, DEFAULT_RESCALE_FACTOR};
+use detect::hands::{suppress_duplicates, HandDetector, Options, DUPLICATE_LANDMARK_DISTANCE};
+use detect::models::HandModels;
 use hamer::inference::{reconstruct_crops, HandReconstruction};
-use data::preprocess::{load_rgb, preprocess_hand, HandCrop, DEFAULT_RESCALE_FACTOR};
-use hamer::output::{to_json_text, HandOutput, HandSummary, ImageSummary, RunSummary};
+use hamer::landmark_fit::{LandmarkFitter, Landmarks};
+use hamer::model::Hamer;
+use hamer::output::{to_json_text, HandOutput, HandSummary, ImageSummary, RunSummary, METHOD_FIT, METHOD_NETWORK};
+use rayon::prelude::*;
 use image::RgbImage;
 use render::{RenderSettings, View};
 
@@ -38,18 +48,30 @@ use super::image_paths;
 /// and a run summary `summary.json`. Both JSON documents carry a `schema_version` (1); their
 /// fields, units and frames are documented with the library's `hamer::output` module.
 ///
-/// Hands come from `--boxes` (a JSON object mapping an image file name to a list of
-/// `{"bbox": [x0, y0, x1, y1], "right": true|false}`), from `--keypoints` (OpenPose or
-/// COCO-WholeBody style 2D hand keypoints, boxed as HaMeR's demo does), or else one right
-/// hand filling each image.
+/// Hands are found by MediaPipe Hands (the models `cargo xtask setup` installs; boxes from
+/// the landmarks' extent as HaMeR's demo boxes ViTPose's keypoints, left hands flipped, one
+/// hand seen twice kept once), unless they come from `--boxes` (a JSON object mapping an image
+/// file name to a list of `{"bbox": [x0, y0, x1, y1], "right": true|false}`; `hamer detect`
+/// writes one), from `--keypoints` (OpenPose or COCO-WholeBody style 2D hand keypoints, boxed
+/// as HaMeR's demo does), or from `--whole-image` (one right hand filling each image).
+///
+/// `--method network` (the default with `--checkpoint`) runs HaMeR's network. `--method fit`
+/// (the default without) needs no checkpoint and no MANO file: it fits the hand model
+/// (`--mano builtin` or a MANO file) to the detector's landmarks, the 21 metric landmarks for
+/// articulation and shape and the 21 image landmarks for placement. It is an optimisation on
+/// a detector's keypoints, not HaMeR; its outputs have the same files and fields.
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Examples:\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --boxes boxes.json --out out/\n  hamer reconstruct --checkpoint tiny.safetensors --mano builtin --images a.jpg b.png \\\n      --intrinsics 1000,1000,320,240 --side-view --save-mesh --out out/"
+    after_help = "Examples:\n  hamer reconstruct --images photos/ --side-view --top-view --full-frame --out out/\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --out out/\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --boxes boxes.json --out out/\n  hamer reconstruct --checkpoint tiny.safetensors --mano builtin --images a.jpg b.png \\\n      --intrinsics 1000,1000,320,240 --side-view --save-mesh --out out/"
 )]
 pub struct ReconstructArgs {
-    /// Checkpoint (safetensors, official key names).
+    /// Checkpoint (safetensors, official key names); needed by `--method network`.
     #[arg(long, value_name = "FILE")]
-    checkpoint: PathBuf,
+    checkpoint: Option<PathBuf>,
+    /// `network` (HaMeR, needs --checkpoint) or `fit` (the hand model fitted to the detected
+    /// landmarks). Default: network with a checkpoint, fit without.
+    #[arg(long, value_enum)]
+    method: Option<Method>,
     /// Model config (JSON or a preset name); optional when the checkpoint stores one.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -59,12 +81,26 @@ pub struct ReconstructArgs {
     /// Image files, or one folder (its .png/.jpg/.jpeg files, sorted by name).
     #[arg(long, value_name = "FILES|DIR", num_args = 1.., required = true)]
     images: Vec<PathBuf>,
-    /// Hand boxes per image file name (JSON).
-    #[arg(long, value_name = "FILE", conflicts_with = "keypoints")]
+    /// Hand boxes per image file name (JSON) instead of detecting them.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["keypoints", "whole_image"])]
     boxes: Option<PathBuf>,
-    /// 2D hand keypoints (OpenPose JSON or COCO-WholeBody style) to derive boxes from.
-    #[arg(long, value_name = "FILE")]
+    /// 2D hand keypoints (OpenPose JSON or COCO-WholeBody style) to derive boxes from, instead
+    /// of detecting them.
+    #[arg(long, value_name = "FILE", conflicts_with = "whole_image")]
     keypoints: Option<PathBuf>,
+    /// One right hand filling each image, instead of detecting hands.
+    #[arg(long)]
+    whole_image: bool,
+    /// Detection: at most this many hands per image (MediaPipe's max_num_hands).
+    #[arg(long, value_name = "N", default_value_t = 2)]
+    max_hands: usize,
+    /// Detection: minimum palm score in [0, 1] (MediaPipe's min_detection_confidence).
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    min_score: f32,
+    /// Detection: the folder of palm_detection_full.tflite and hand_landmark_full.tflite
+    /// (default: where `cargo xtask setup` installs them).
+    #[arg(long, value_name = "DIR")]
+    models: Option<PathBuf>,
     /// Box padding factor (HaMeR's demo: 2.0).
     #[arg(long, default_value_t = DEFAULT_RESCALE_FACTOR)]
     rescale_factor: f32,
@@ -86,6 +122,10 @@ pub struct ReconstructArgs {
     /// Also render all hands of an image together over it.
     #[arg(long)]
     full_frame: bool,
+    /// Also compose a figure sheet of the run (PNG): one row per image, columns input |
+    /// hands found (landmarks, or boxes) | mesh over the image | side | top.
+    #[arg(long, value_name = "FILE")]
+    sheet: Option<PathBuf>,
     /// Device: cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -94,12 +134,59 @@ pub struct ReconstructArgs {
     out: PathBuf,
 }
 
+/// How hands are reconstructed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Method {
+    /// HaMeR's network (needs --checkpoint).
+    Network,
+    /// The hand model fitted to the detector's landmarks.
+    Fit,
+}
+
+/// Where the hands come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum HandSource {
+    Detector,
+    Boxes,
+    Keypoints,
+    WholeImage,
+}
+
+impl HandSource {
+    fn of(args: &ReconstructArgs) -> Self {
+        match (&args.boxes, &args.keypoints, args.whole_image) {
+            (Some(_), _, _) => HandSource::Boxes,
+            (None, Some(_), _) => HandSource::Keypoints,
+            (None, None, true) => HandSource::WholeImage,
+            (None, None, false) => HandSource::Detector,
+        }
+    }
+
+    /// The name `summary.json` gives it.
+    fn name(self) -> &'static str {
+        match self {
+            HandSource::Detector => "detector",
+            HandSource::Boxes => "boxes",
+            HandSource::Keypoints => "keypoints",
+            HandSource::WholeImage => "whole_image",
+        }
+    }
+}
+
 /// One input image with its hands.
 struct ImageJob {
     path: PathBuf,
     stem: String,
     image: RgbImage,
     boxes: Vec<HandBox>,
+    /// The detector's landmarks of each box (detected hands only, else empty).
+    landmarks: Vec<Landmarks>,
+}
+
+/// What reconstructs the hands (phase 2).
+enum Reconstructor {
+    Network(Box<Hamer>),
+    Fit(LandmarkFitter),
 }
 
 /// Parses `fx,fy,cx,cy`.
@@ -141,45 +228,123 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     if args.batch_size == 0 {
         bail!("--batch-size must be at least 1");
     }
+    let source = HandSource::of(&args);
+    let method = match (args.method, &args.checkpoint) {
+        (Some(Method::Network), None) => bail!("--method network needs --checkpoint (or use --method fit, which needs none)"),
+        (Some(method), _) => method,
+        (None, Some(_)) => Method::Network,
+        (None, None) => Method::Fit,
+    };
+    if method == Method::Fit && source != HandSource::Detector {
+        bail!(
+            "--method fit fits the hand model to the detector's landmarks, so it cannot take hands from {}; leave it out to detect hands",
+            match source {
+                HandSource::Boxes => "--boxes",
+                HandSource::Keypoints => "--keypoints",
+                _ => "--whole-image",
+            }
+        );
+    }
     let intrinsics = args.intrinsics.as_deref().map(parse_intrinsics).transpose()?;
     let config = args.config.as_deref().map(hamer::model::Config::from_name_or_file).transpose()?;
     let mano_model = load_mano(&args.mano)?;
-    let model = checkpoint::load(&args.checkpoint, config.as_ref(), &mano_model, device)
-        .with_context(|| format!("loading {}", args.checkpoint.display()))?;
-    let jobs = image_jobs(&args)?;
-    let mut crops: Vec<HandCrop> = Vec::new();
-    for job in &jobs {
-        for (k, hand) in job.boxes.iter().enumerate() {
-            let crop = preprocess_hand(&job.image, hand, args.rescale_factor)
-                .with_context(|| format!("{}: hand {k}", job.path.display()))?;
-            crops.push(crop);
+    let reconstructor = match (&args.checkpoint, method) {
+        (Some(path), Method::Network) => Reconstructor::Network(Box::new(
+            checkpoint::load(path, config.as_ref(), &mano_model, device).with_context(|| format!("loading {}", path.display()))?,
+        )),
+        (_, _) => Reconstructor::Fit(LandmarkFitter::new(&mano_model)?),
+    };
+    let detector = match source {
+        HandSource::Detector => {
+            let opts = Options { max_hands: args.max_hands, min_detection_score: args.min_score, ..Options::mediapipe_defaults() };
+            opts.validate().context("--max-hands / --min-score")?;
+            let models = HandModels::locate(args.models.as_deref()).context("cannot find the hand models")?;
+            Some((HandDetector::new(&models, device)?, opts))
         }
-    }
+        _ => None,
+    };
+    let jobs = image_jobs(&args, detector.as_ref())?;
 
-    // Phase 2: the network.
-    let progress = progress_bar(jobs.len() > 1, crops.len(), "network", "hands");
-    let hands = reconstruct_crops(&model, &crops, args.batch_size, intrinsics.as_ref(), |done| {
-        progress.set_position(done as u64)
-    })?;
-    progress.finish_and_clear();
+    // Phase 2: the network on every crop, or the fit of every detected hand.
+    let num_boxes: usize = jobs.iter().map(|j| j.boxes.len()).sum();
+    let hands: Vec<HandReconstruction> = match &reconstructor {
+        Reconstructor::Network(model) => {
+            let mut crops: Vec<HandCrop> = Vec::with_capacity(num_boxes);
+            for job in &jobs {
+                for (k, hand) in job.boxes.iter().enumerate() {
+                    let crop = preprocess_hand(&job.image, hand, args.rescale_factor)
+                        .with_context(|| format!("{}: hand {k}", job.path.display()))?;
+                    crops.push(crop);
+                }
+            }
+            let progress = progress_bar(jobs.len() > 1, crops.len(), "network", "hands");
+            let hands = reconstruct_crops(model, &crops, args.batch_size, intrinsics.as_ref(), |done| {
+                progress.set_position(done as u64)
+            })?;
+            progress.finish_and_clear();
+            hands
+        }
+        Reconstructor::Fit(fitter) => {
+            let mut work = Vec::with_capacity(num_boxes);
+            for job in &jobs {
+                for (k, (hand, landmarks)) in job.boxes.iter().zip(&job.landmarks).enumerate() {
+                    let crop = CropInfo::new(hand, job.image.width(), job.image.height(), args.rescale_factor)
+                        .with_context(|| format!("{}: hand {k}", job.path.display()))?;
+                    work.push((job, k, crop, landmarks));
+                }
+            }
+            let progress = progress_bar(jobs.len() > 1, work.len(), "fit", "hands");
+            let fitted: Vec<anyhow::Result<HandReconstruction>> = work
+                .par_iter()
+                .map(|(job, k, crop, landmarks)| {
+                    let hand = fitter
+                        .fit(landmarks, crop, intrinsics.as_ref())
+                        .with_context(|| format!("{}: fitting hand {k}", job.path.display()));
+                    progress.inc(1);
+                    hand
+                })
+                .collect();
+            progress.finish_and_clear();
+            fitted.into_iter().collect::<anyhow::Result<_>>()?
+        }
+    };
 
     // Phase 3: every output in memory.
     let outputs = Outputs::new(&args, &mano_model.faces);
     let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     let mut summary_images = Vec::new();
+    let mut sheet_rows = Vec::new();
     let mut next = 0;
     let progress = progress_bar(jobs.len() > 1, jobs.len(), "outputs", "images");
     for job in &jobs {
         let these = &hands[next..next + job.boxes.len()];
         next += job.boxes.len();
         summary_images.push(outputs.image(job, these, &mut files)?);
+        if args.sheet.is_some() {
+            sheet_rows.push(sheet_row(job, these, &mano_model.faces)?);
+        }
         progress.inc(1);
     }
     progress.finish_and_clear();
+    if let Some(path) = &args.sheet {
+        files.push((path.clone(), sheet_png(method, &jobs, sheet_rows)?));
+    }
     let summary = RunSummary {
         schema_version: hamer::output::SCHEMA_VERSION,
-        checkpoint: args.checkpoint.display().to_string(),
-        config: model.config().clone(),
+        method: match method {
+            Method::Network => METHOD_NETWORK,
+            Method::Fit => METHOD_FIT,
+        }
+        .into(),
+        hands_from: source.name().into(),
+        checkpoint: match &reconstructor {
+            Reconstructor::Network(_) => args.checkpoint.as_ref().map(|p| p.display().to_string()),
+            Reconstructor::Fit(_) => None,
+        },
+        config: match &reconstructor {
+            Reconstructor::Network(model) => Some(model.config().clone()),
+            Reconstructor::Fit(_) => None,
+        },
         mano: args.mano.clone(),
         device: args.device.clone(),
         rescale_factor: args.rescale_factor,
@@ -198,8 +363,9 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Every image of `--images` with its hand boxes (phase 1).
-fn image_jobs(args: &ReconstructArgs) -> anyhow::Result<Vec<ImageJob>> {
+/// Every image of `--images` with its hand boxes (phase 1), detected with `detector` when
+/// the hands come from the detector.
+fn image_jobs(args: &ReconstructArgs, detector: Option<&(HandDetector, Options)>) -> anyhow::Result<Vec<ImageJob>> {
     let paths = image_paths(&args.images)?;
     let boxes_file = args.boxes.as_deref().map(load_boxes_json).transpose()?;
     let keypoint_boxes = args.keypoints.as_deref().map(load_keypoint_boxes).transpose()?;
@@ -208,6 +374,7 @@ fn image_jobs(args: &ReconstructArgs) -> anyhow::Result<Vec<ImageJob>> {
     }
     let mut jobs = Vec::with_capacity(paths.len());
     let mut stems = BTreeMap::new();
+    let progress = progress_bar(detector.is_some() && paths.len() > 1, paths.len(), "detect", "images");
     for path in paths {
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let stem = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -219,14 +386,32 @@ fn image_jobs(args: &ReconstructArgs) -> anyhow::Result<Vec<ImageJob>> {
             );
         }
         let image = load_rgb(&path)?;
-        let boxes = match (&boxes_file, &keypoint_boxes) {
-            (Some(map), _) => map.get(&name).cloned().unwrap_or_default(),
-            (None, Some(KeypointBoxes::Image(b))) => b.clone(),
-            (None, Some(KeypointBoxes::Images(map))) => map.get(&name).cloned().unwrap_or_default(),
-            (None, None) => vec![HandBox::full_image(image.width(), image.height())?],
+        let mut landmarks = Vec::new();
+        let boxes = match (&boxes_file, &keypoint_boxes, detector) {
+            (Some(map), _, _) => map.get(&name).cloned().unwrap_or_default(),
+            (None, Some(KeypointBoxes::Image(b)), _) => b.clone(),
+            (None, Some(KeypointBoxes::Images(map)), _) => map.get(&name).cloned().unwrap_or_default(),
+            (None, None, Some((detector, opts))) => {
+                let found = detector.detect(&image, opts).with_context(|| format!("detecting hands in {}", path.display()))?;
+                let mut boxes = Vec::new();
+                for (k, hand) in suppress_duplicates(found, DUPLICATE_LANDMARK_DISTANCE).iter().enumerate() {
+                    // A hand whose landmarks span no area (or are not finite) has no box.
+                    match HandBox::new(hand.bbox, hand.right) {
+                        Ok(b) => {
+                            boxes.push(b);
+                            landmarks.push(Landmarks::from_detection(hand));
+                        }
+                        Err(e) => eprintln!("{}: detected hand {k} left out: {e}", path.display()),
+                    }
+                }
+                boxes
+            }
+            (None, None, None) => vec![HandBox::full_image(image.width(), image.height())?],
         };
-        jobs.push(ImageJob { path, stem, image, boxes });
+        jobs.push(ImageJob { path, stem, image, boxes, landmarks });
+        progress.inc(1);
     }
+    progress.finish_and_clear();
     Ok(jobs)
 }
 
@@ -320,12 +505,83 @@ impl<'a> Outputs<'a> {
     }
 }
 
+/// Longest side of a figure-sheet picture, pixels: images are scaled down to it before the
+/// meshes are rendered over them.
+const SHEET_SIDE: u32 = 400;
+
+/// One row of the figure sheet: input, hands found, mesh over the image, side, top (the last
+/// three empty when the image has no hand).
+fn sheet_row(job: &ImageJob, hands: &[HandReconstruction], faces: &[[u32; 3]]) -> anyhow::Result<Vec<Option<image::RgbaImage>>> {
+    let (w, h) = job.image.dimensions();
+    let scale = (SHEET_SIDE as f32 / w.max(h) as f32).min(1.0);
+    let (sw, sh) = (((w as f32 * scale).round() as u32).max(1), ((h as f32 * scale).round() as u32).max(1));
+    let small = image::imageops::resize(&job.image, sw, sh, image::imageops::FilterType::Triangle);
+    let rgba = image::DynamicImage::ImageRgb8(small.clone()).to_rgba8();
+    let mut canvas = render::draw::Canvas::from_image(&rgba)?;
+    let style = render::draw::SkeletonStyle::for_size(sw.max(sh) / 2);
+    for (k, hand_box) in job.boxes.iter().enumerate() {
+        let [x0, y0, x1, y1] = hand_box.bbox.map(|v| v * scale);
+        match job.landmarks.get(k) {
+            Some(l) => {
+                let points: Vec<[f32; 2]> = l.image.iter().map(|p| [p[0] as f32 * scale, p[1] as f32 * scale]).collect();
+                canvas.draw_hand_skeleton(&points, &[true; 21], style)?;
+            }
+            None => canvas.draw_box([x0, y0], [x1, y1], [255, 200, 0], style.line_width)?,
+        }
+    }
+    let mut row = vec![Some(rgba), Some(canvas.into_image())];
+    let Some(first) = hands.first() else {
+        row.extend([None, None, None]);
+        return Ok(row);
+    };
+    let meshes = hands
+        .iter()
+        .enumerate()
+        .map(|(k, hand)| hand.camera_mesh(&format!("{}_{k}", job.stem), faces))
+        .collect::<Result<Vec<_>, _>>()?;
+    // Every hand shares the image's camera; scaled with the picture.
+    let c = &first.camera;
+    let camera = render::Camera::new(sw, sh, c.focal * scale, c.focal * scale, c.principal[0] * scale, c.principal[1] * scale)?;
+    let pictures = render::figure_views(&meshes, &camera, &small, &[View::Front, View::Side, View::Top], &RenderSettings::preview())?;
+    row.extend(pictures.into_iter().map(|p| Some(image::DynamicImage::ImageRgb8(p).to_rgba8())));
+    Ok(row)
+}
+
+/// The figure sheet of the run as PNG bytes.
+fn sheet_png(method: Method, jobs: &[ImageJob], rows: Vec<Vec<Option<image::RgbaImage>>>) -> anyhow::Result<Vec<u8>> {
+    let title = match method {
+        Method::Network => "HaMeR: hands found and reconstructed",
+        Method::Fit => "MediaPipe Hands landmarks, MANO fitted to them (no checkpoint)",
+    };
+    let found = if jobs.iter().any(|j| !j.landmarks.is_empty()) { "landmarks" } else { "boxes" };
+    let mut sheet = render::Sheet::new(rows.len().max(1), 5)?
+        .title(title)
+        .column_headers(["input", found, "mesh", "side", "top"])
+        .row_labels(jobs.iter().map(|j| j.stem.clone()))
+        .cell_size(SHEET_SIDE / 4 * 3, SHEET_SIDE / 4 * 3);
+    for (r, row) in rows.into_iter().enumerate() {
+        for (c, cell) in row.into_iter().enumerate() {
+            if let Some(cell) = cell {
+                sheet.set(r, c, cell)?;
+            }
+        }
+    }
+    let img = sheet.render()?;
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png).context("encoding the figure sheet")?;
+    Ok(bytes.into_inner())
+}
+
 /// Writes every file (phase 4), each atomically; when one fails, those already written are
 /// removed again, so a run leaves all of its outputs or none.
 fn write_all(out: &std::path::Path, files: &[(PathBuf, Vec<u8>)]) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut written = Vec::new();
     for (path, bytes) in files {
+        // The sheet may live outside the output folder.
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        }
         if let Err(err) = outfile::write(path, bytes) {
             for done in &written {
                 let _ = std::fs::remove_file(done);

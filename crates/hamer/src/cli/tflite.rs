@@ -38,24 +38,12 @@ pub fn run(args: TfliteArgs) -> anyhow::Result<()> {
     let device = torch_env::device::parse_device(&args.device)?;
     let model = Model::read(&args.model)?;
     let net = Interpreter::new(&model, device).with_context(|| format!("preparing {}", args.model.display()))?;
-    let tensors = Tensor::read_safetensors(&args.input)
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .with_context(|| format!("reading input tensors {}", args.input.display()))?;
+    let tensors = super::read_tensors(&args.input, "input tensors")?;
     let input_names: Vec<&str> = model.inputs().iter().map(|t| t.name.as_str()).collect();
+    let expected = format!("the model's inputs: {}", input_names.join(", "));
     let inputs = input_names
         .iter()
-        .map(|&name| {
-            let t = tensors.iter().find(|(k, _)| k == name).map(|(_, t)| t).with_context(|| {
-                let keys: Vec<&str> = tensors.iter().map(|(k, _)| k.as_str()).collect();
-                format!(
-                    "{} has no tensor `{name}` (the model's inputs: {}; the file holds: {})",
-                    args.input.display(),
-                    input_names.join(", "),
-                    if keys.is_empty() { "nothing".to_string() } else { keys.join(", ") }
-                )
-            })?;
-            Ok((name, t))
-        })
+        .map(|&name| Ok((name, super::tensor_named(&tensors, name, &args.input, &expected)?)))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let outputs = net
         .run(&inputs)
@@ -67,7 +55,6 @@ pub fn run(args: TfliteArgs) -> anyhow::Result<()> {
             Ok((name, t))
         })
         .collect::<anyhow::Result<Vec<(String, Tensor)>>>()?;
-    // tch writes straight to a path: a temporary one beside the target, renamed into place.
-    outfile::write_with_path(&args.out, |tmp| Tensor::write_safetensors(&outputs, tmp).map_err(std::io::Error::other))?;
+    super::write_tensors(&args.out, &outputs)?;
     Ok(())
 }
