@@ -145,3 +145,55 @@ fn bad_inputs_are_one_clear_error_and_write_nothing() {
     let err = fails(&["detect", "--images", s(&good), s(&sub.join("hands_1.jpg")), "--out", s(&out)], &out);
     assert!(err.contains("share the file name"), "{err}");
 }
+
+/// `hamer reconstruct` without a checkpoint, boxes or keypoints: MediaPipe Hands finds the
+/// hands and the landmark fit reconstructs them, with the network path's files; a photo
+/// without hands gives no hand files and exit 0.
+#[test]
+fn reconstruct_detects_and_fits_without_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let sheet = dir.path().join("figures").join("sheet.png");
+    let (one, two) = (photo("hands_1.jpg"), photo("hands_2.jpg"));
+    let result = hamer(&[
+        "reconstruct", "--images", s(&one), s(&two), "--side-view", "--top-view", "--save-mesh", "--full-frame",
+        "--intrinsics", "900,900,424,282", "--sheet", s(&sheet), "--out", s(&out),
+    ]);
+    assert!(result.status.success(), "{}", String::from_utf8_lossy(&result.stderr));
+    let summary = hamer::output::RunSummary::read(out.join("summary.json")).unwrap();
+    assert_eq!((summary.method.as_str(), summary.hands_from.as_str()), ("fit", "detector"));
+    assert_eq!((summary.checkpoint.as_deref(), summary.config.is_none()), (None, true));
+    assert_eq!(summary.images.iter().map(|i| i.hands.len()).collect::<Vec<_>>(), [2, 0]);
+    let reference = read_json(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/detector/reference.json"));
+    for k in 0..2 {
+        let hand = hamer::output::HandOutput::read(out.join(format!("hands_1_{k}.json"))).unwrap();
+        assert_eq!(hand.method, "fit");
+        let report = hand.fit.expect("a fitted hand has its report");
+        let [x0, y0, x1, y1] = hand.bbox;
+        assert!(report.reprojection_px < 0.05 * f64::from((x1 - x0).hypot(y1 - y0)), "{report:?}");
+        // The sides are MediaPipe's (person's side).
+        let sides: Vec<bool> = reference["pipeline"]["hands_1.jpg"]["hands"].as_array().unwrap().iter().map(|h| h["right"].as_bool().unwrap()).collect();
+        assert!(sides.contains(&hand.right));
+        // Placed for the given intrinsics too.
+        assert!(matches!(hand.intrinsics_camera.as_ref().map(|c| &c.fit), Some(hamer::output::IntrinsicsFit::Solved { .. })));
+        for file in ["json", "obj"].iter().map(|e| format!("hands_1_{k}.{e}")).chain(["front", "side", "top"].iter().map(|v| format!("hands_1_{k}_{v}.png"))) {
+            assert!(out.join(&file).is_file(), "{file}");
+        }
+    }
+    assert!(out.join("hands_1_all.png").is_file());
+    assert!(!out.join("hands_2_0.json").exists());
+    let sheet = image::open(&sheet).expect("the sheet is a PNG").to_rgb8();
+    assert!(sheet.width() > 5 * 300 && sheet.height() > 2 * 300, "{}x{}", sheet.width(), sheet.height());
+
+    // The network path needs a checkpoint; the fit needs the detector's landmarks.
+    let none = dir.path().join("none");
+    let err = fails(&["reconstruct", "--method", "network", "--images", s(&one), "--out", s(&none)], &none);
+    assert!(err.contains("--method network needs --checkpoint"), "{err}");
+    let err = fails(&["reconstruct", "--images", s(&one), "--whole-image", "--out", s(&none)], &none);
+    assert!(err.contains("--method fit") && err.contains("--whole-image"), "{err}");
+    // No models: named, nothing written.
+    let empty = dir.path().join("models");
+    std::fs::create_dir(&empty).unwrap();
+    let err = fails(&["reconstruct", "--images", s(&one), "--models", s(&empty), "--out", s(&none)], &none);
+    assert!(err.contains("palm_detection_full.tflite is missing"), "{err}");
+}
