@@ -142,8 +142,13 @@ pub fn reconstruct_crops(
         return Err(InferenceError::BatchSize(batch_size));
     }
     let mut hands = Vec::with_capacity(crops.len());
+    let size = model.config().image_size;
     for chunk in crops.chunks(batch_size) {
         let img = crops_to_tensor(chunk).to_device(model.device());
+        // HaMeR's crops are 256 px; a model trained at another size (the cpu presets' 128)
+        // sees them resized (bilinear; at 128 each pixel is the mean of a 2x2 block). The crop
+        // camera is relative to the crop, so the full-image camera is unchanged.
+        let img = if size == CROP_SIZE as i64 { img } else { img.upsample_bilinear2d([size, size], false, None, None) };
         let out = run_model(model, &img)?;
         let b = chunk.len();
         let rot =

@@ -568,3 +568,24 @@ fn boxes_from_openpose_keypoints() {
     assert!(!out.join("kp_1.json").exists(), "the unconfident left hand is skipped");
     assert_eq!(read_json(&out.join("summary.json"))["num_hands"].as_u64(), Some(1));
 }
+
+/// A model trained at another crop size than HaMeR's 256 (the cpu presets' 128 px) takes the
+/// crops resized, and its hands land in the image as a 256 px model's would.
+#[test]
+fn a_model_of_another_input_size_reconstructs() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = hamer::train::presets::preset("cpu_resnet").unwrap().model;
+    assert_ne!(config.image_size, 256);
+    let mano = mano::ManoModel::builtin(mano::Side::Right);
+    tch::manual_seed(1);
+    let ckpt = dir.path().join("cpu.safetensors");
+    hamer::checkpoint::save(&Hamer::new(&config, &mano, Device::Cpu).unwrap(), &ckpt).unwrap();
+    let img = dir.path().join("a.png");
+    test_image().save(&img).unwrap();
+    let out = dir.path().join("out");
+    let result = hamer(&["reconstruct", "--whole-image", "--checkpoint", s(&ckpt), "--images", s(&img), "--out", s(&out)]);
+    assert!(result.status.success(), "{}", String::from_utf8_lossy(&result.stderr));
+    let hand = hamer::output::HandOutput::read(out.join("a_0.json")).unwrap();
+    assert!(hand.keypoints_2d.iter().flatten().all(|v| v.is_finite()));
+    assert_eq!(hand.vertices.len(), 778);
+}
