@@ -485,7 +485,7 @@ mod tests {
 fn detect(args: &BenchArgs) -> anyhow::Result<()> {
     use data::boxes::HandBox;
     use data::preprocess::{load_rgb, CropInfo, DEFAULT_RESCALE_FACTOR};
-    use detect::hands::{HandDetector, Options};
+    use detect::hands::Options;
     use hamer::landmark_fit::{LandmarkFitter, Landmarks};
 
     if args.images.is_empty() {
@@ -493,19 +493,16 @@ fn detect(args: &BenchArgs) -> anyhow::Result<()> {
     }
     let paths = super::image_paths(&args.images)?;
     let device = torch_env::device::parse_device(&args.device)?;
-    let models = detect::models::HandModels::locate(args.models.as_deref()).context("cannot find the hand models")?;
-    let detector = HandDetector::new(&models, device)?;
+    let detector = super::hand_detector(args.models.as_deref(), device)?;
     let fitter = LandmarkFitter::new(&mano::ManoModel::builtin(mano::Side::Right))?;
     let opts = Options::mediapipe_defaults();
-    let fit_all = |image: &image::RgbImage, hands: &[detect::hands::Hand]| -> anyhow::Result<usize> {
-        let mut fitted = 0;
+    let fit_all = |image: &image::RgbImage, hands: &[detect::hands::Hand]| -> anyhow::Result<()> {
         for hand in hands {
             let Ok(hand_box) = HandBox::new(hand.bbox, hand.right) else { continue };
             let crop = CropInfo::new(&hand_box, image.width(), image.height(), DEFAULT_RESCALE_FACTOR)?;
             fitter.fit(&Landmarks::from_detection(hand), &crop, None)?;
-            fitted += 1;
         }
-        Ok(fitted)
+        Ok(())
     };
     println!("{}", machine());
     println!("\n| image | size | hands | detect (ms, median) | detect + fit (ms, median) |");

@@ -8,8 +8,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use data::boxes::HandBox;
 use data::preprocess::load_rgb;
-use detect::hands::{Hand, HandDetector, Options};
-use detect::models::HandModels;
+use detect::hands::Hand;
 use serde_json::{json, Map, Value};
 
 use super::image_paths;
@@ -36,16 +35,8 @@ pub struct DetectArgs {
     /// Where to write the detections (JSON); written atomically, untouched on error.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
-    /// At most this many hands per image (MediaPipe's max_num_hands).
-    #[arg(long, value_name = "N", default_value_t = 2)]
-    max_hands: usize,
-    /// Minimum palm detection score in [0, 1] (MediaPipe's min_detection_confidence).
-    #[arg(long, value_name = "S", default_value_t = 0.5)]
-    min_score: f32,
-    /// Folder holding palm_detection_full.tflite and hand_landmark_full.tflite (default: the
-    /// folder `cargo xtask setup` installs them into).
-    #[arg(long, value_name = "DIR")]
-    models: Option<PathBuf>,
+    #[command(flatten)]
+    detector: super::DetectorArgs,
     /// Device: cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -53,8 +44,7 @@ pub struct DetectArgs {
 
 /// Runs `hamer detect`.
 pub fn run(args: DetectArgs) -> anyhow::Result<()> {
-    let opts = Options { max_hands: args.max_hands, min_detection_score: args.min_score, ..Options::mediapipe_defaults() };
-    opts.validate().context("--max-hands / --min-score")?;
+    let opts = args.detector.options()?;
     let paths = image_paths(&args.images)?;
     // Hands are keyed by file name, as in a boxes file: two images of one name would collide.
     let mut names = BTreeMap::new();
@@ -64,9 +54,8 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
             bail!("images {} and {} share the file name {name:?}; their detections would collide", other.display(), path.display());
         }
     }
-    let models = HandModels::locate(args.models.as_deref()).context("cannot find the hand models")?;
     let device = torch_env::device::parse_device(&args.device)?;
-    let detector = HandDetector::new(&models, device)?;
+    let detector = args.detector.detector(device)?;
 
     let mut out = Map::new();
     let mut total = 0;

@@ -115,3 +115,43 @@ fn write_tensors<S: AsRef<str>>(path: &Path, tensors: &[(S, Tensor)]) -> anyhow:
     outfile::write_with_path(path, |tmp| Tensor::write_safetensors(tensors, tmp).map_err(std::io::Error::other))?;
     Ok(())
 }
+
+/// The detector's options of `hamer detect` and `hamer reconstruct` (MediaPipe Hands on the
+/// models `cargo xtask setup` installs).
+#[derive(Debug, clap::Args)]
+struct DetectorArgs {
+    /// At most this many hands per image (MediaPipe's max_num_hands).
+    #[arg(long, value_name = "N", default_value_t = 2)]
+    max_hands: usize,
+    /// Minimum palm detection score in [0, 1] (MediaPipe's min_detection_confidence).
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    min_score: f32,
+    /// Folder holding palm_detection_full.tflite and hand_landmark_full.tflite (default: the
+    /// folder `cargo xtask setup` installs them into).
+    #[arg(long, value_name = "DIR")]
+    models: Option<PathBuf>,
+}
+
+impl DetectorArgs {
+    /// The detection options, checked.
+    fn options(&self) -> anyhow::Result<::detect::hands::Options> {
+        let opts = ::detect::hands::Options {
+            max_hands: self.max_hands,
+            min_detection_score: self.min_score,
+            ..::detect::hands::Options::mediapipe_defaults()
+        };
+        opts.validate().context("--max-hands / --min-score")?;
+        Ok(opts)
+    }
+
+    /// The detector on the models of `--models` (see [`hand_detector`]).
+    fn detector(&self, device: tch::Device) -> anyhow::Result<::detect::hands::HandDetector> {
+        hand_detector(self.models.as_deref(), device)
+    }
+}
+
+/// MediaPipe Hands on the verified models of `models` (or the default folder), on `device`.
+fn hand_detector(models: Option<&Path>, device: tch::Device) -> anyhow::Result<::detect::hands::HandDetector> {
+    let models = ::detect::models::HandModels::locate(models).context("cannot find the hand models")?;
+    Ok(::detect::hands::HandDetector::new(&models, device)?)
+}

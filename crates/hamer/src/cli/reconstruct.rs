@@ -25,7 +25,6 @@ use data::camera::Intrinsics;
 use hamer::checkpoint;
 use data::preprocess::{load_rgb, preprocess_hand, CropInfo, HandCrop, DEFAULT_RESCALE_FACTOR};
 use detect::hands::{suppress_duplicates, HandDetector, Options, DUPLICATE_LANDMARK_DISTANCE};
-use detect::models::HandModels;
 use hamer::inference::{reconstruct_crops, HandReconstruction};
 use hamer::landmark_fit::{LandmarkFitter, Landmarks};
 use hamer::model::Hamer;
@@ -91,16 +90,8 @@ pub struct ReconstructArgs {
     /// One right hand filling each image, instead of detecting hands.
     #[arg(long)]
     whole_image: bool,
-    /// Detection: at most this many hands per image (MediaPipe's max_num_hands).
-    #[arg(long, value_name = "N", default_value_t = 2)]
-    max_hands: usize,
-    /// Detection: minimum palm score in [0, 1] (MediaPipe's min_detection_confidence).
-    #[arg(long, value_name = "S", default_value_t = 0.5)]
-    min_score: f32,
-    /// Detection: the folder of palm_detection_full.tflite and hand_landmark_full.tflite
-    /// (default: where `cargo xtask setup` installs them).
-    #[arg(long, value_name = "DIR")]
-    models: Option<PathBuf>,
+    #[command(flatten)]
+    detector: super::DetectorArgs,
     /// Box padding factor (HaMeR's demo: 2.0).
     #[arg(long, default_value_t = DEFAULT_RESCALE_FACTOR)]
     rescale_factor: f32,
@@ -256,10 +247,8 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     };
     let detector = match source {
         HandSource::Detector => {
-            let opts = Options { max_hands: args.max_hands, min_detection_score: args.min_score, ..Options::mediapipe_defaults() };
-            opts.validate().context("--max-hands / --min-score")?;
-            let models = HandModels::locate(args.models.as_deref()).context("cannot find the hand models")?;
-            Some((HandDetector::new(&models, device)?, opts))
+            let opts = args.detector.options()?;
+            Some((args.detector.detector(device)?, opts))
         }
         _ => None,
     };
