@@ -289,7 +289,10 @@ fn pretraining(opts: &Options, hands: &HandModels, data_root: &Path, val: &[Samp
         let name = family.name();
         let backbone = backbone_of(p, family);
         let cfg = p.pretrain.as_ref().expect("pretrain section present").configs.get(family).clone();
-        let hash = store::config_hash(&(&cfg, &pre_cfg))?;
+        let hash = match p.cpu_isa {
+            None => store::config_hash(&(&cfg, &pre_cfg))?,
+            Some(pin) => store::config_hash(&(&cfg, &pre_cfg, pin.to_string()))?,
+        };
         let stage = Stage::<PretrainBody>::open(opts, &format!("pretrain_{name}"), &hash)?;
         let result = match &stage.finished {
             Some(body) if stage.run.model().exists() => {
@@ -424,7 +427,12 @@ fn cell_config(p: &Preset, pre: &Pretrained, k: usize) -> Result<Cell> {
     // place), their path is not (a moved checkout keeps its cached cells).
     let init_digest = config.backbone_init.as_ref().map(BackboneInit::digest).transpose()?;
     let identity = TrainConfig { backbone_init: None, ..config.clone() };
-    let hash = store::config_hash(&(&identity, &init_digest, &subset.record()))?;
+    // A pinned instruction set is part of the identity too (it changes the rounding);
+    // unpinned cells keep the hashes they had before pins existed.
+    let hash = match p.cpu_isa {
+        None => store::config_hash(&(&identity, &init_digest, &subset.record()))?,
+        Some(pin) => store::config_hash(&(&identity, &init_digest, &subset.record(), pin.to_string()))?,
+    };
     Ok(Cell { config, fraction, subset, hash })
 }
 
@@ -703,6 +711,21 @@ fn rng_key(seed: u64, threshold: usize, domain: &str) -> u64 {
     domain.bytes().fold(data::rng::splitmix64(seed ^ (threshold as u64 + 1)), |h, b| data::rng::splitmix64(h ^ u64::from(b)))
 }
 
+/// The report's machine line: the CPU and the kernels libtorch ran (on a GPU, the device).
+fn machine(device: Device) -> String {
+    let cpu = torch_env::cpu::CpuInfo::current();
+    if device != Device::Cpu {
+        return format!("{cpu}; computing on {device:?}");
+    }
+    let pins = torch_env::cpu::pins_in_effect();
+    if pins.is_empty() {
+        format!("{cpu}; libtorch's CPU kernels: the CPU's own (not pinned)")
+    } else {
+        let list: Vec<String> = pins.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        format!("{cpu}; libtorch's CPU kernels pinned by {}", list.join(" "))
+    }
+}
+
 /// Runs the whole grid and writes its outputs into `opts.out`.
 pub fn run(opts: &Options) -> Result<GridReport> {
     let t_start = Instant::now();
@@ -779,6 +802,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         preset: p.name.clone(),
         synthetic: true,
         commit: opts.commit.clone(),
+        machine: Some(machine(opts.device)),
         total_wall_clock_s: t_start.elapsed().as_secs_f64(),
         reused_rows,
         pretraining,

@@ -52,6 +52,10 @@ fn main() -> ExitCode {
 fn run(args: Args) -> Result<()> {
     let preset = ablate::preset::Preset::load(&args.preset)?;
     let device = torch_env::device::parse_device(&args.device).with_context(|| format!("--device {}", args.device))?;
+    // Before any tensor work: libtorch's libraries read the pin once (torch_env::cpu).
+    if let (Some(pin), tch::Device::Cpu) = (preset.cpu_isa, device) {
+        pin.apply(&torch_env::cpu::CpuInfo::current()).with_context(|| format!("preset {}", preset.name))?;
+    }
     let root = std::env::var_os("HAMER_PROJECT_ROOT").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
     let out = args.out.unwrap_or_else(|| root.join("target").join("ablate").join(&preset.name));
     let commit = std::process::Command::new("git")

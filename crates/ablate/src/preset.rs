@@ -5,7 +5,8 @@
 //!
 //! - `smoke`: seconds; the integration test runs it (`smoke_resnet`, `smoke_vit`).
 //! - `cpu`: sized for a 2-core machine (about 20 minutes including data; `cpu_resnet`,
-//!   `cpu_vit`, their backbones starting from the shipped pretraining).
+//!   `cpu_vit`, their backbones starting from the shipped pretraining), libtorch's CPU
+//!   kernels pinned to AVX2 (`cpu_isa`) so the numbers are the same on every x86-64 machine.
 //! - `paper`: ResNet-50 and ViT-H/16 at 256x192 with the paper's schedule, for a GPU
 //!   (`hamer_resnet50`, `hamer`).
 //!
@@ -24,6 +25,7 @@ use serde::Deserialize;
 
 use data::synth::SynthConfig;
 use hamer::train::{presets, BackboneInit, Objective, TrainConfig};
+use torch_env::cpu::IsaPin;
 
 /// A backbone family; `--family resnet|vit` on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -89,6 +91,10 @@ pub struct Preset {
     /// machine's cores (1: one after another in the grid's own process).
     /// Processes, not threads: libtorch's random generator is global to a process.
     pub cell_processes: usize,
+    /// On the CPU, the instruction set libtorch's kernels are pinned to
+    /// ([`torch_env::cpu::IsaPin`]), so the grid's numbers are the same on every machine
+    /// that has it; `None`: each machine's own kernels (numbers differ by rounding).
+    pub cpu_isa: Option<IsaPin>,
     /// Each family's cell config (seed: the preset's; the grid sets the data fraction
     /// and the backbone's starting weights).
     pub cells: Families<TrainConfig>,
@@ -141,6 +147,8 @@ struct PresetFile {
     figure_rows_per_domain: usize,
     #[serde(default = "one")]
     cell_processes: usize,
+    #[serde(default)]
+    cpu_isa: Option<String>,
     /// The training presets of the cells.
     cells: Families<String>,
     #[serde(default)]
@@ -205,6 +213,7 @@ impl Preset {
         if !(1..=4).contains(&file.cell_processes) {
             return Err(bad(format!("cell_processes must be 1 to 4 (the grid has four cells), not {}", file.cell_processes)));
         }
+        let cpu_isa = file.cpu_isa.as_deref().map(str::parse::<IsaPin>).transpose().map_err(|e| bad(format!("cpu_isa: {e}")))?;
         let resolve = |reference: String| training(&reference, dir.as_deref(), file.seed, &source);
         let cells = file.cells.try_map(|_, r| resolve(r))?;
         for family in Family::ALL {
@@ -244,6 +253,7 @@ impl Preset {
             spp: file.spp,
             figure_rows_per_domain: file.figure_rows_per_domain,
             cell_processes: file.cell_processes,
+            cpu_isa,
             cells,
             pretrain,
         })
@@ -340,8 +350,11 @@ mod tests {
                 assert_eq!(pre.configs.resnet.augment, AugmentConfig::hamer(), "{name}");
             }
         }
-        // The cpu preset ships both backbones, embedded in the library.
+        // The cpu preset ships both backbones, embedded in the library, and pins the CPU
+        // kernels so its reference numbers reproduce on other machines; the others do not.
         let cpu = Preset::load("cpu").unwrap();
+        assert_eq!(cpu.cpu_isa, Some(IsaPin::Avx2));
+        assert_eq!((Preset::load("smoke").unwrap().cpu_isa, Preset::load("paper").unwrap().cpu_isa), (None, None));
         for family in Family::ALL {
             let init = cpu.shipped_weights(family).unwrap();
             assert_eq!(init, &BackboneInit::Shipped(format!("cpu_{}", family.name())));
@@ -375,6 +388,10 @@ mod tests {
         std::fs::write(&bad, smoke.replacen("resnet = \"smoke_resnet_keypoints\"", "resnet = \"smoke_vit_keypoints\"", 1)).unwrap();
         let err = Preset::load(bad.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("resnet pretraining"), "{err}");
+        // An instruction set that cannot be pinned.
+        std::fs::write(&bad, smoke.replacen("cell_processes", "cpu_isa = \"avx9\"\ncell_processes", 1)).unwrap();
+        let err = Preset::load(bad.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("cpu_isa: unknown instruction set `avx9` (expected avx2)"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -80,6 +80,10 @@ pub struct GridReport {
     pub preset: String,
     pub synthetic: bool,
     pub commit: Option<String>,
+    /// The machine the call ran on and libtorch's CPU kernels
+    /// ([`torch_env::cpu`]: numbers are reproducible on the same kernels).
+    #[serde(default)]
+    pub machine: Option<String>,
     /// Wall-clock of the call that wrote the report.
     pub total_wall_clock_s: f64,
     /// Rows whose finished cell was re-used from an earlier call (`--resume`).
@@ -212,6 +216,9 @@ impl GridReport {
         }
         if let Some(commit) = &self.commit {
             let _ = writeln!(s, "Commit: `{commit}`. ");
+        }
+        if let Some(machine) = &self.machine {
+            let _ = writeln!(s, "Machine: {machine}. ");
         }
         if self.reused_rows.is_empty() {
             let _ = writeln!(s, "Total wall-clock: {:.1} s.\n", self.total_wall_clock_s);
@@ -497,6 +504,7 @@ mod tests {
             preset: "smoke".into(),
             synthetic: true,
             commit: None,
+            machine: None,
             total_wall_clock_s: 8.0,
             reused_rows: Vec::new(),
             baseline: None,

@@ -2,9 +2,11 @@
 //! random input of the model's shape:
 //!
 //! ```text
-//! cargo run --release -p detect --example tflite_time -- MODEL.tflite [RUNS] [THREADS] [BATCH]
+//! cargo run --release -p detect --example tflite_time -- MODEL.tflite [RUNS] [THREADS] [BATCH] [profile]
 //! ```
-//! (defaults: 20 runs after one warm-up, 2 libtorch threads, batch 1).
+//! (defaults: 20 runs after one warm-up, 2 libtorch threads, batch 1). With `profile`,
+//! the median time of each operator over the runs is also summed by operator type and
+//! the slowest operators are listed.
 use std::time::Instant;
 
 use detect::tflite::{Interpreter, Model};
@@ -40,5 +42,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     net.run(&[(&info.name, &x)])?;
     let run = median_ms(runs, || net.run(&[(&info.name, &x)]).map(drop))?;
     println!("{path}: parse {parse:.2} ms, prepare {prepare:.2} ms, run {run:.2} ms (batch {batch}, median of {runs}, {threads} threads)");
+    if args.next().as_deref() == Some("profile") {
+        let profiles = (0..runs).map(|_| net.profile(&[(&info.name, &x)])).collect::<Result<Vec<_>, _>>()?;
+        let steps: Vec<(f64, &detect::tflite::StepTime)> = (0..profiles[0].len())
+            .map(|k| {
+                let mut t: Vec<f64> = profiles.iter().map(|p| p[k].seconds * 1e3).collect();
+                t.sort_by(f64::total_cmp);
+                (t[t.len() / 2], &profiles[0][k])
+            })
+            .collect();
+        let mut by_kind: Vec<(&str, f64, usize)> = Vec::new();
+        for (t, s) in &steps {
+            match by_kind.iter_mut().find(|(k, _, _)| *k == s.operator) {
+                Some(e) => {
+                    e.1 += t;
+                    e.2 += 1;
+                }
+                None => by_kind.push((s.operator, *t, 1)),
+            }
+        }
+        by_kind.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let total: f64 = steps.iter().map(|(t, _)| t).sum();
+        println!("sum of operator medians {total:.2} ms over {} operators", steps.len());
+        for (kind, t, n) in by_kind {
+            println!("  {kind:<20} {n:>4} ops {t:>8.2} ms {:>5.1} %", 100.0 * t / total);
+        }
+        let mut slow = steps.clone();
+        slow.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (t, s) in slow.iter().take(20) {
+            println!("  op {:>3} {:<20} {:>7.3} ms -> {:?}", s.index, s.operator, t, s.output_shape);
+        }
+    }
     Ok(())
 }

@@ -4,6 +4,8 @@
 //! # Modules
 //! * [`build`]: for build scripts (no dependencies): [`build::link_libtorch`] gives a
 //!   package's binaries an rpath to the libtorch they were linked against.
+//! * [`cpu`]: the CPU a run computes on ([`cpu::CpuInfo`]) and [`cpu::IsaPin`], which pins
+//!   libtorch's CPU kernels to one instruction set so runs agree across machines.
 //! * [`device`] (feature `device`, needs tch): [`device::parse_device`] turns `cpu`,
 //!   `cuda`, `cuda:N` into a [`tch::Device`], loading libtorch's CUDA library first so a
 //!   PyPI wheel's CUDA backend registers.
@@ -17,5 +19,6 @@
 //! ```
 
 pub mod build;
+pub mod cpu;
 #[cfg(feature = "device")]
 pub mod device;

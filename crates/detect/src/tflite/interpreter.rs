@@ -43,6 +43,19 @@ impl std::fmt::Debug for Interpreter {
     }
 }
 
+/// The time one operator took in [`Interpreter::profile`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepTime {
+    /// The operator's index in the graph.
+    pub index: usize,
+    /// Its TFLite name (`CONV_2D`, ...).
+    pub operator: &'static str,
+    /// Its output's shape as the executor holds it (NCHW inside the graph, see the module docs).
+    pub output_shape: Vec<i64>,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
 /// One operator ready to run.
 struct Step {
     /// The operator's index in the graph (for messages).
@@ -452,10 +465,34 @@ impl Interpreter {
     /// dtype (each naming the tensor and both shapes), or an operator failing on the batch
     /// (naming the operator and its index).
     pub fn run(&self, inputs: &[(&str, &Tensor)]) -> Result<Vec<(String, Tensor)>, TfliteError> {
-        tch::no_grad(|| self.run_graph(inputs))
+        tch::no_grad(|| self.run_graph(inputs, &mut |_, _| {}))
     }
 
-    fn run_graph(&self, given: &[(&str, &Tensor)]) -> Result<Vec<(String, Tensor)>, TfliteError> {
+    /// Runs the graph like [`Interpreter::run`] and times every operator: one
+    /// [`StepTime`] per executed operator, in execution order. On an accelerator the
+    /// device is synchronised after each operator, so the times are the operators' own.
+    ///
+    /// # Errors
+    /// As [`Interpreter::run`].
+    pub fn profile(&self, inputs: &[(&str, &Tensor)]) -> Result<Vec<StepTime>, TfliteError> {
+        let mut times = Vec::with_capacity(self.steps.len());
+        let device = self.device;
+        let mut last = std::time::Instant::now();
+        tch::no_grad(|| {
+            self.run_graph(inputs, &mut |step: &Step, out: &Tensor| {
+                if let Device::Cuda(i) = device {
+                    tch::Cuda::synchronize(i as i64);
+                }
+                let now = std::time::Instant::now();
+                let seconds = (now - last).as_secs_f64();
+                last = now;
+                times.push(StepTime { index: step.index, operator: step.name, output_shape: out.size(), seconds });
+            })
+        })?;
+        Ok(times)
+    }
+
+    fn run_graph(&self, given: &[(&str, &Tensor)], after_step: &mut dyn FnMut(&Step, &Tensor)) -> Result<Vec<(String, Tensor)>, TfliteError> {
         let mut values: Vec<Option<Value>> = (0..self.tensors.len()).map(|_| None).collect();
         let mut batch: Option<(String, i64)> = None;
         for &(name, t) in given {
@@ -509,6 +546,7 @@ impl Interpreter {
                 })
                 .collect::<Vec<_>>();
             let out = eval(step, &args, n)?;
+            after_step(step, &out.t);
             let expected = self.batched(&self.tensors[step.output].shape, n);
             let found = out.nhwc_shape();
             if !expected.is_empty() && found != expected {

@@ -38,6 +38,6 @@ pub mod model;
 mod schema;
 
 pub use error::TfliteError;
-pub use interpreter::Interpreter;
+pub use interpreter::{Interpreter, StepTime};
 pub use kernels::conv_padding;
 pub use model::{builtin_name, Activation, ConvOptions, DType, Model, OpKind, Operator, Padding, PoolOptions, TensorInfo};
