@@ -1,11 +1,15 @@
 //! [`Interpreter`]: runs a [`Model`]'s graph on libtorch with TFLite's float semantics.
 //!
-//! The graph speaks NHWC; torch's fast convolutions want NCHW. Inside the executor every
-//! 4-D activation that comes out of a convolution, pooling or resize stays NCHW, and the
-//! layout-sensitive operators are mapped: CONCATENATION's axis, MEAN's axes, PAD's
-//! paddings and the broadcasting of ADD / PRELU are translated to NCHW, while RESHAPE and
-//! FULLY_CONNECTED, which depend on the NHWC element order, see the tensor permuted back
-//! to NHWC first. Graph outputs are returned in NHWC, contiguous.
+//! The graph speaks NHWC; torch's operators take NCHW shapes. Inside the executor every 4-D
+//! activation that comes out of a convolution, pooling or resize has an NCHW shape and NHWC
+//! memory (torch's channels-last format): on the CPU torch's depthwise convolution, max
+//! pooling and bilinear resize are several times faster on it than on contiguous NCHW
+//! (a 5x5 depthwise convolution of 32 x 96 x 96: about 10x), 1x1 convolutions become one
+//! matrix product of the pixel rows, and the NHWC view is free. The layout-sensitive
+//! operators are mapped: CONCATENATION's axis, MEAN's axes, PAD's paddings and the
+//! broadcasting of ADD / PRELU are translated to NCHW, while RESHAPE and FULLY_CONNECTED,
+//! which depend on the NHWC element order, read the NHWC view. Graph outputs are returned
+//! in NHWC, contiguous.
 //!
 //! Construction does the one-off work: DEQUANTIZE of constant float16 weights is folded
 //! into float32 constants, filters are converted to torch's layout (OHWI to OIHW,
@@ -72,6 +76,9 @@ struct Step {
 enum Kernel {
     /// CONV_2D and DEPTHWISE_CONV_2D (`groups` > 1), weights OIHW.
     Conv { weight: Tensor, bias: Option<Tensor>, filter: [i64; 2], groups: i64, options: ConvOptions },
+    /// A 1x1 CONV_2D with stride 1: a matrix product of the NHWC rows with `weight`
+    /// (`[in, out]`), plus the bias.
+    Pointwise { weight: Tensor, bias: Option<Tensor>, activation: Activation },
     MaxPool(PoolOptions),
     Add(Activation),
     /// `channel_alpha`: a constant alpha that varies only along channels, as `[C]` for
@@ -91,20 +98,40 @@ enum Kernel {
     Dequantize,
 }
 
-/// An activation at run time: NCHW when `nchw` (4-D only), else in the graph's layout.
+/// An activation at run time: when `nchw` (4-D only), a tensor of NCHW shape whose memory
+/// is NHWC (torch's channels-last format, see [`channels_last`]); else in the graph's layout.
 struct Value {
     t: Tensor,
     nchw: bool,
+}
+
+/// `t` (4-D, NCHW shape) with channels-last memory: itself when it already is, else a copy.
+fn channels_last(t: Tensor) -> Result<Tensor, tch::TchError> {
+    let nhwc = t.f_permute([0, 2, 3, 1])?;
+    if nhwc.is_contiguous() {
+        Ok(t)
+    } else {
+        nhwc.f_contiguous()?.f_permute([0, 3, 1, 2])
+    }
 }
 
 impl Value {
     fn natural(t: Tensor) -> Self {
         Value { t, nchw: false }
     }
-    fn nchw(t: Tensor) -> Self {
-        Value { t, nchw: true }
+    /// An NCHW-shaped result, stored channels-last.
+    fn nchw(t: Tensor) -> Result<Self, tch::TchError> {
+        Ok(Value { t: channels_last(t)?, nchw: true })
     }
-    /// The tensor in the graph's layout.
+    /// A result in the layout `nchw` says.
+    fn of(t: Tensor, nchw: bool) -> Result<Self, tch::TchError> {
+        if nchw {
+            Self::nchw(t)
+        } else {
+            Ok(Self::natural(t))
+        }
+    }
+    /// The tensor in the graph's layout (a view: contiguous when `nchw`).
     fn to_nhwc(&self) -> Result<Tensor, tch::TchError> {
         if self.nchw {
             self.t.f_permute([0, 2, 3, 1])
@@ -112,13 +139,14 @@ impl Value {
             Ok(self.t.shallow_clone())
         }
     }
-    /// The tensor as NCHW; `None` when it is not 4-D.
+    /// The tensor as NCHW with channels-last memory (torch's fast CPU kernels for depthwise
+    /// convolution, pooling and resizing want it); `None` when it is not 4-D.
     fn to_nchw(&self) -> Option<Result<Tensor, tch::TchError>> {
         if self.nchw {
             Some(Ok(self.t.shallow_clone()))
         } else if self.t.dim() == 4 {
-            // Contiguous NCHW: torch's CPU kernels are fastest on it.
-            Some(self.t.f_permute([0, 3, 1, 2]).and_then(|t| t.f_contiguous()))
+            // An NHWC tensor is channels-last NCHW once permuted (copied first if strided).
+            Some(self.t.f_contiguous().and_then(|t| t.f_permute([0, 3, 1, 2])))
         } else {
             None
         }
@@ -274,8 +302,14 @@ impl Interpreter {
                     if out_c % groups != 0 {
                         return Err(err(format!("{out_c} output channels cannot form {groups} groups")));
                     }
-                    let weight = w.f_permute([0, 3, 1, 2]).and_then(|t| t.f_contiguous()).and_then(|t| t.f_to_device(device)).map_err(torch_err(name, index))?;
-                    let kernel = Kernel::Conv { weight, bias: bias(2, out_c)?, filter: [kh, kw], groups, options: *options };
+                    let pointwise = kh == 1 && kw == 1 && groups == 1 && options.stride == [1, 1];
+                    let kernel = if pointwise {
+                        let weight = w.f_reshape([out_c, w_in]).and_then(|t| t.f_tr()).and_then(|t| t.f_contiguous()).and_then(|t| t.f_to_device(device)).map_err(torch_err(name, index))?;
+                        Kernel::Pointwise { weight, bias: bias(2, out_c)?, activation: options.activation }
+                    } else {
+                        let weight = w.f_permute([0, 3, 1, 2]).and_then(|t| t.f_contiguous()).and_then(|t| t.f_to_device(device)).map_err(torch_err(name, index))?;
+                        Kernel::Conv { weight, bias: bias(2, out_c)?, filter: [kh, kw], groups, options: *options }
+                    };
                     (kernel, vec![x])
                 }
                 OpKind::DepthwiseConv2d { options, depth_multiplier } => {
@@ -608,7 +642,21 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
                 (x.f_constant_pad_nd([left, right, top, bottom]).map_err(torch)?, [0, 0])
             };
             let y = x.f_conv2d(weight, bias.as_ref(), options.stride, pad, options.dilation, *groups).map_err(torch)?;
-            Value::nchw(activate(y, options.activation).map_err(torch)?)
+            Value::nchw(activate(y, options.activation).map_err(torch)?).map_err(torch)?
+        }
+        Kernel::Pointwise { weight, bias, activation } => {
+            let x = nchw_arg(0)?;
+            let (n, c, h, w) = x.size4().map_err(torch)?;
+            // Channels-last memory: the NHWC view is contiguous, one row per pixel.
+            let rows = x.f_permute([0, 2, 3, 1]).and_then(|t| t.f_reshape([n * h * w, c])).map_err(torch)?;
+            let y = match bias {
+                Some(b) => b.f_addmm(&rows, weight),
+                None => rows.f_mm(weight),
+            }
+            .map_err(torch)?;
+            let out = weight.size()[1];
+            let y = activate(y, *activation).map_err(torch)?;
+            Value::nchw(y.f_view([n, h, w, out]).and_then(|t| t.f_permute([0, 3, 1, 2])).map_err(torch)?).map_err(torch)?
         }
         Kernel::MaxPool(options) => {
             let x = nchw_arg(0)?;
@@ -626,35 +674,35 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
                 (x.f_pad([left, right, top, bottom], "constant", f64::NEG_INFINITY).map_err(torch)?, [0, 0])
             };
             let y = x.f_max_pool2d(options.filter, options.stride, pad, [1, 1], false).map_err(torch)?;
-            Value::nchw(activate(y, options.activation).map_err(torch)?)
+            Value::nchw(activate(y, options.activation).map_err(torch)?).map_err(torch)?
         }
         Kernel::Add(activation) => {
             let (a, b, nchw) = broadcast_pair(&args[0], &args[1]).map_err(torch)?.ok_or_else(|| err("operands above 4-D are not supported".into()))?;
             let y = activate(a.f_add(&b).map_err(torch)?, *activation).map_err(torch)?;
-            Value { t: y, nchw }
+            Value::of(y, nchw).map_err(torch)?
         }
         Kernel::Prelu { channel_alpha: Some(alpha) } if args[0].nchw => {
             // Torch's kernel computes x > 0 ? x : alpha[c] * x, the same values.
-            Value::nchw(args[0].t.f_prelu(alpha).map_err(torch)?)
+            Value::nchw(args[0].t.f_prelu(alpha).map_err(torch)?).map_err(torch)?
         }
         Kernel::Prelu { .. } => {
             let (x, alpha, nchw) = broadcast_pair(&args[0], &args[1]).map_err(torch)?.ok_or_else(|| err("operands above 4-D are not supported".into()))?;
             // TFLite: x >= 0 ? x : alpha * x (see tensorflow/lite/kernels/internal/reference/prelu.h).
             let y = x.f_where_self(&x.f_ge(0.0).map_err(torch)?, &x.f_mul(&alpha).map_err(torch)?).map_err(torch)?;
-            Value { t: y, nchw }
+            Value::of(y, nchw).map_err(torch)?
         }
-        Kernel::Logistic => Value { t: args[0].t.f_sigmoid().map_err(torch)?, nchw: args[0].nchw },
-        Kernel::Dequantize => Value { t: args[0].t.f_to_kind(Kind::Float).map_err(torch)?, nchw: args[0].nchw },
+        Kernel::Logistic => Value::of(args[0].t.f_sigmoid().map_err(torch)?, args[0].nchw).map_err(torch)?,
+        Kernel::Dequantize => Value::of(args[0].t.f_to_kind(Kind::Float).map_err(torch)?, args[0].nchw).map_err(torch)?,
         Kernel::Pad(pads) => {
             let x = &args[0];
             // Torch lists (before, after) from the last dimension backwards.
             let order: Vec<usize> = if x.nchw { vec![0, 3, 1, 2] } else { (0..pads.len()).collect() };
             let list: Vec<i64> = order.iter().rev().flat_map(|&d| pads[d]).collect();
-            Value { t: x.t.f_constant_pad_nd(list).map_err(torch)?, nchw: x.nchw }
+            Value::of(x.t.f_constant_pad_nd(list).map_err(torch)?, x.nchw).map_err(torch)?
         }
         Kernel::ResizeBilinear { size, align_corners, half_pixel_centers } => {
             let x = nchw_arg(0)?;
-            Value::nchw(resize_bilinear_nchw(&x, *size, *align_corners, *half_pixel_centers).map_err(torch)?)
+            Value::nchw(resize_bilinear_nchw(&x, *size, *align_corners, *half_pixel_centers).map_err(torch)?).map_err(torch)?
         }
         Kernel::Reshape(shape) => {
             let mut shape = shape.clone();
@@ -676,7 +724,7 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
                 (args.iter().map(Value::to_nhwc).collect::<Result<Vec<_>, _>>().map_err(torch)?, *axis)
             };
             let y = activate(Tensor::f_cat(&parts, dim).map_err(torch)?, *activation).map_err(torch)?;
-            Value { t: y, nchw: any_nchw && args.iter().all(|v| v.t.dim() == 4) }
+            Value::of(y, any_nchw && args.iter().all(|v| v.t.dim() == 4)).map_err(torch)?
         }
         Kernel::Mean { axes, keep_dims } => {
             let x = &args[0];
@@ -684,7 +732,7 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
                 let dims: Vec<i64> = axes.iter().map(|&a| nchw_axis(a)).collect();
                 let y = x.t.f_mean_dim(Some(dims.as_slice()), true, Kind::Float).map_err(torch)?;
                 if *keep_dims {
-                    Value::nchw(y)
+                    Value::nchw(y).map_err(torch)?
                 } else {
                     // Back to NHWC order before dropping axes, so the rest keep theirs.
                     let y = y.f_permute([0, 2, 3, 1]).map_err(torch)?;

@@ -73,13 +73,20 @@ pub(crate) fn resize_taps(input: i64, output: i64, align_corners: bool, half_pix
 }
 
 /// Bilinear resize of an NCHW tensor to `size` (height, width) with TFLite's coordinates
-/// ([`resize_taps`]), one dimension after the other.
+/// ([`resize_taps`]). Two of TFLite's modes are torch's own `upsample_bilinear2d`, which
+/// computes the same source coordinates (in f32, the lower index clamped at 0 and the upper
+/// at the last cell): `half_pixel_centers` is torch's `align_corners = false` and
+/// `align_corners` is torch's `align_corners = true`. The others (TF's legacy mode and both
+/// flags together) are resized here, one dimension after the other.
 pub(crate) fn resize_bilinear_nchw(
     x: &Tensor,
     size: [i64; 2],
     align_corners: bool,
     half_pixel_centers: bool,
 ) -> Result<Tensor, tch::TchError> {
+    if align_corners != half_pixel_centers {
+        return x.f_upsample_bilinear2d(size, align_corners, None, None);
+    }
     let (_, _, h, w) = x.size4()?;
     let along = |x: &Tensor, dim: i64, input: i64, output: i64| -> Result<Tensor, tch::TchError> {
         let taps = resize_taps(input, output, align_corners, half_pixel_centers);
@@ -100,15 +107,25 @@ pub(crate) fn resize_bilinear_nchw(
     along(&y, 3, w, size[1])
 }
 
-/// Applies a fused activation.
-pub(crate) fn activate(x: Tensor, activation: Activation) -> Result<Tensor, tch::TchError> {
+/// Applies a fused activation in place: `x` must be a fresh result that nothing else
+/// shares (every caller passes an operator's own output).
+pub(crate) fn activate(mut x: Tensor, activation: Activation) -> Result<Tensor, tch::TchError> {
     match activation {
-        Activation::None => Ok(x),
-        Activation::Relu => x.f_relu(),
-        Activation::ReluN1To1 => x.f_clamp(-1.0, 1.0),
-        Activation::Relu6 => x.f_clamp(0.0, 6.0),
-        Activation::Tanh => x.f_tanh(),
+        Activation::None => {}
+        Activation::Relu => {
+            let _ = x.f_relu_()?;
+        }
+        Activation::ReluN1To1 => {
+            let _ = x.f_clamp_(-1.0, 1.0)?;
+        }
+        Activation::Relu6 => {
+            let _ = x.f_clamp_(0.0, 6.0)?;
+        }
+        Activation::Tanh => {
+            let _ = x.f_tanh_()?;
+        }
     }
+    Ok(x)
 }
 
 /// A float32 tensor from little-endian bytes (`Float32`) or half floats (`Float16`,
