@@ -80,7 +80,10 @@ enum Kernel {
     /// (`[in, out]`), plus the bias.
     Pointwise { weight: Tensor, bias: Option<Tensor>, activation: Activation },
     MaxPool(PoolOptions),
-    Add(Activation),
+    /// `in_place`: the operand (0 or 1) whose storage takes the sum, when that operand is
+    /// a fresh result of an earlier operator, read for the last time here, of the output's
+    /// shape (set after the graph is prepared).
+    Add { activation: Activation, in_place: Option<usize> },
     /// `channel_alpha`: a constant alpha that varies only along channels, as `[C]` for
     /// torch's per-channel kernel; other alphas broadcast like ADD's operands.
     Prelu { channel_alpha: Option<Tensor> },
@@ -331,7 +334,7 @@ impl Interpreter {
                     (kernel, vec![x])
                 }
                 OpKind::MaxPool2d(options) => (Kernel::MaxPool(*options), vec![rank4_input(0)?.0]),
-                OpKind::Add { activation } => (Kernel::Add(*activation), vec![activation_input(0)?, activation_input(1)?]),
+                OpKind::Add { activation } => (Kernel::Add { activation: *activation, in_place: None }, vec![activation_input(0)?, activation_input(1)?]),
                 OpKind::Prelu => {
                     let (x, alpha) = (activation_input(0)?, activation_input(1)?);
                     let a_shape = &tensors[alpha].shape;
@@ -451,6 +454,35 @@ impl Interpreter {
         }
         for &o in output_ids {
             last_use[o] = None;
+        }
+        // ADD may write into an operand nothing reads after it: one that an earlier
+        // operator made as a new tensor (not a view of another value, not a graph input or
+        // constant), of the output's shape, given once.
+        // RESHAPE's result may be a view of its input, so a tensor it reads is not taken.
+        let mut fresh = vec![false; n];
+        let mut viewed = vec![false; n];
+        for step in &steps {
+            if matches!(step.kernel, Kernel::Reshape(_)) {
+                viewed[step.inputs[0]] = true;
+            }
+        }
+        for step in &steps {
+            fresh[step.output] = !viewed[step.output] && matches!(step.kernel, Kernel::Conv { .. } | Kernel::Pointwise { .. } | Kernel::Add { .. } | Kernel::Prelu { .. } | Kernel::MaxPool(_) | Kernel::ResizeBilinear { .. });
+        }
+        for (s, step) in steps.iter_mut().enumerate() {
+            if let Kernel::Add { in_place, .. } = &mut step.kernel {
+                let [a, b] = step.inputs[..] else { continue };
+                let takes = |i: usize| fresh[i] && last_use[i] == Some(s) && tensors[i].shape == tensors[step.output].shape;
+                *in_place = if a == b {
+                    None
+                } else if takes(a) {
+                    Some(0)
+                } else if takes(b) {
+                    Some(1)
+                } else {
+                    None
+                };
+            }
         }
         for (i, last) in last_use.iter().enumerate() {
             if let Some(s) = *last {
@@ -639,7 +671,9 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
             let (x, pad) = if top == bottom && left == right {
                 (x, [top, left])
             } else {
-                (x.f_constant_pad_nd([left, right, top, bottom]).map_err(torch)?, [0, 0])
+                // Padded as NHWC, so the result stays channels-last.
+                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| t.f_constant_pad_nd([0, 0, left, right, top, bottom])).and_then(|t| t.f_permute([0, 3, 1, 2]));
+                (padded.map_err(torch)?, [0, 0])
             };
             let y = x.f_conv2d(weight, bias.as_ref(), options.stride, pad, options.dilation, *groups).map_err(torch)?;
             Value::nchw(activate(y, options.activation).map_err(torch)?).map_err(torch)?
@@ -671,14 +705,24 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
             let (x, pad) = if symmetric {
                 (x, [top, left])
             } else {
-                (x.f_pad([left, right, top, bottom], "constant", f64::NEG_INFINITY).map_err(torch)?, [0, 0])
+                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| t.f_pad([0, 0, left, right, top, bottom], "constant", f64::NEG_INFINITY)).and_then(|t| t.f_permute([0, 3, 1, 2]));
+                (padded.map_err(torch)?, [0, 0])
             };
             let y = x.f_max_pool2d(options.filter, options.stride, pad, [1, 1], false).map_err(torch)?;
             Value::nchw(activate(y, options.activation).map_err(torch)?).map_err(torch)?
         }
-        Kernel::Add(activation) => {
+        Kernel::Add { activation, in_place } => {
             let (a, b, nchw) = broadcast_pair(&args[0], &args[1]).map_err(torch)?.ok_or_else(|| err("operands above 4-D are not supported".into()))?;
-            let y = activate(a.f_add(&b).map_err(torch)?, *activation).map_err(torch)?;
+            let sum = match in_place {
+                // The operand's own storage (broadcast_pair returns views of it).
+                Some(k) => {
+                    let (mut into, other) = if *k == 0 { (a, b) } else { (b, a) };
+                    let _ = into.f_add_(&other).map_err(torch)?;
+                    into
+                }
+                None => a.f_add(&b).map_err(torch)?,
+            };
+            let y = activate(sum, *activation).map_err(torch)?;
             Value::of(y, nchw).map_err(torch)?
         }
         Kernel::Prelu { channel_alpha: Some(alpha) } if args[0].nchw => {
@@ -695,10 +739,15 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
         Kernel::Dequantize => Value::of(args[0].t.f_to_kind(Kind::Float).map_err(torch)?, args[0].nchw).map_err(torch)?,
         Kernel::Pad(pads) => {
             let x = &args[0];
-            // Torch lists (before, after) from the last dimension backwards.
-            let order: Vec<usize> = if x.nchw { vec![0, 3, 1, 2] } else { (0..pads.len()).collect() };
-            let list: Vec<i64> = order.iter().rev().flat_map(|&d| pads[d]).collect();
-            Value::of(x.t.f_constant_pad_nd(list).map_err(torch)?, x.nchw).map_err(torch)?
+            // Torch lists (before, after) from the last dimension backwards; padded in
+            // the graph's layout (for an NCHW value, its NHWC view), so the memory stays NHWC.
+            let list: Vec<i64> = pads.iter().rev().flatten().copied().collect();
+            let y = x.to_nhwc().and_then(|t| t.f_constant_pad_nd(list)).map_err(torch)?;
+            if x.nchw {
+                Value::nchw(y.f_permute([0, 3, 1, 2]).map_err(torch)?).map_err(torch)?
+            } else {
+                Value::natural(y)
+            }
         }
         Kernel::ResizeBilinear { size, align_corners, half_pixel_centers } => {
             let x = nchw_arg(0)?;
@@ -1007,6 +1056,30 @@ mod tests {
                 assert_close(&out, &want);
             }
         }
+    }
+
+    /// ADD writes into an operand's storage only where nothing reads that operand later:
+    /// not a graph input, not a value read again, not one a RESHAPE's view shares.
+    #[test]
+    fn in_place_add_leaves_every_other_value_intact() {
+        let shape = [1i64, 2, 2, 3];
+        let x = seeded(&shape);
+        let before = x.copy();
+        let mut g = Graph::default();
+        let input = g.input(&shape);
+        let add = |g: &mut Graph, a: usize, b: usize| g.op(OpKind::Add { activation: Activation::None }, &[a, b], &shape);
+        let c1 = g.identity(input);
+        let s1 = add(&mut g, c1, input); // 2x; c1 is read again below
+        let s2 = add(&mut g, c1, s1); // 3x
+        let c2 = g.identity(input);
+        let r = g.op(OpKind::Reshape { new_shape: Some(shape.iter().map(|&d| d as i32).collect()) }, &[c2], &shape); // x, may view c2
+        let a3 = add(&mut g, c2, input); // 2x; must not write into c2
+        let t = add(&mut g, s2, a3); // 5x
+        let out = add(&mut g, t, r); // 6x
+        let twice = add(&mut g, out, out); // the same operand twice: 12x
+        let y = g.run(twice, &[&x]).unwrap();
+        assert_close(&y, &(&x * 12.0));
+        assert_close(&x, &before);
     }
 
     /// A batch passes through RESHAPE when its target starts with 1, and is refused when it
