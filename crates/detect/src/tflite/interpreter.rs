@@ -20,7 +20,7 @@
 
 use tch::{Device, Kind, Tensor};
 
-use super::kernels::{activate, conv_padding, float_tensor, resize_bilinear_nchw};
+use super::kernels::{activate, conv_padding, float_tensor, pad_nhwc, resize_bilinear_nchw};
 use super::model::{Activation, ConvOptions, DType, Model, OpKind, PoolOptions, TensorInfo};
 use super::TfliteError;
 
@@ -672,7 +672,7 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
                 (x, [top, left])
             } else {
                 // Padded as NHWC, so the result stays channels-last.
-                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| t.f_constant_pad_nd([0, 0, left, right, top, bottom])).and_then(|t| t.f_permute([0, 3, 1, 2]));
+                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| pad_nhwc(&t, [top, bottom, left, right], 0.0)).and_then(|t| t.f_permute([0, 3, 1, 2]));
                 (padded.map_err(torch)?, [0, 0])
             };
             let y = x.f_conv2d(weight, bias.as_ref(), options.stride, pad, options.dilation, *groups).map_err(torch)?;
@@ -705,7 +705,7 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
             let (x, pad) = if symmetric {
                 (x, [top, left])
             } else {
-                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| t.f_pad([0, 0, left, right, top, bottom], "constant", f64::NEG_INFINITY)).and_then(|t| t.f_permute([0, 3, 1, 2]));
+                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| pad_nhwc(&t, [top, bottom, left, right], f64::NEG_INFINITY)).and_then(|t| t.f_permute([0, 3, 1, 2]));
                 (padded.map_err(torch)?, [0, 0])
             };
             let y = x.f_max_pool2d(options.filter, options.stride, pad, [1, 1], false).map_err(torch)?;

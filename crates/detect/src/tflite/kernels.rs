@@ -107,6 +107,30 @@ pub(crate) fn resize_bilinear_nchw(
     along(&y, 3, w, size[1])
 }
 
+/// An NHWC tensor padded spatially with `value`: `top` / `bottom` rows and `left` / `right`
+/// columns. The interior is copied once and only the border is filled (torch's generic
+/// constant padding fills the whole output first, about twice the memory traffic).
+pub(crate) fn pad_nhwc(x: &Tensor, [top, bottom, left, right]: [i64; 4], value: f64) -> Result<Tensor, tch::TchError> {
+    let (n, h, w, c) = x.size4()?;
+    let out = Tensor::f_empty([n, h + top + bottom, w + left + right, c], (x.kind(), x.device()))?;
+    out.f_narrow(1, top, h)?.f_narrow(2, left, w)?.f_copy_(x)?;
+    let mut border = |dim: i64, start: i64, len: i64, rows: Option<(i64, i64)>| -> Result<(), tch::TchError> {
+        if len > 0 {
+            let mut part = out.f_narrow(dim, start, len)?;
+            if let Some((from, count)) = rows {
+                part = part.f_narrow(1, from, count)?;
+            }
+            let _ = part.f_fill_(value)?;
+        }
+        Ok(())
+    };
+    border(1, 0, top, None)?;
+    border(1, top + h, bottom, None)?;
+    border(2, 0, left, Some((top, h)))?;
+    border(2, left + w, right, Some((top, h)))?;
+    Ok(out)
+}
+
 /// Applies a fused activation in place: `x` must be a fresh result that nothing else
 /// shares (every caller passes an operator's own output).
 pub(crate) fn activate(mut x: Tensor, activation: Activation) -> Result<Tensor, tch::TchError> {
@@ -202,6 +226,22 @@ mod tests {
             let c = resize_bilinear_nchw(&col, [3, 1], align, half).unwrap();
             assert_eq!(c.size(), [1, 1, 3, 1]);
             assert_close(&values(&c), &want_col, &format!("column, {what}"));
+        }
+    }
+
+    /// The border-only fill gives torch's constant padding, for every side alone and together.
+    #[test]
+    fn pad_nhwc_matches_constant_padding() {
+        let x = Tensor::from_slice(&(0..2 * 3 * 4 * 5).map(|v| v as f32 - 50.0).collect::<Vec<_>>()).reshape([2, 3, 4, 5]);
+        for pads in [[0, 1, 0, 1], [1, 2, 1, 2], [2, 0, 0, 0], [0, 0, 0, 3], [0, 0, 0, 0]] {
+            let [t, b, l, r] = pads;
+            for value in [0.0, f64::NEG_INFINITY] {
+                let want = x.constant_pad_nd([0, 0, l, r, t, b]);
+                let want = if value == 0.0 { want } else { x.pad([0, 0, l, r, t, b], "constant", value) };
+                let got = pad_nhwc(&x, pads, value).unwrap();
+                assert_eq!(got.size(), want.size(), "{pads:?}");
+                assert!(got.eq_tensor(&want).all().int64_value(&[]) == 1, "{pads:?} {value}");
+            }
         }
     }
 
