@@ -15,7 +15,7 @@ use clap::Parser;
 #[derive(Parser, Debug)]
 #[command(name = "ablate", version)]
 struct Args {
-    /// smoke (seconds), cpu (about 14 minutes on 2 cores) or paper (GPU), or a preset .toml file.
+    /// smoke (seconds), cpu (14 to 30 minutes on 2 cores, by the CPU) or paper (GPU), or a preset .toml file.
     #[arg(long, default_value = "cpu")]
     preset: String,
     /// Output folder (default: target/ablate/<preset>).

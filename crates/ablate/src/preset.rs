@@ -4,7 +4,7 @@
 //! ([`hamer::train::presets`]); the same code runs them all.
 //!
 //! - `smoke`: seconds; the integration test runs it (`smoke_resnet`, `smoke_vit`).
-//! - `cpu`: sized for a 2-core machine (about 20 minutes including data; `cpu_resnet`,
+//! - `cpu`: sized for a 2-core machine (14 to 30 minutes including data, by the CPU; `cpu_resnet`,
 //!   `cpu_vit`, their backbones starting from the shipped pretraining), libtorch's CPU
 //!   kernels pinned to AVX2 (`cpu_isa`) so the numbers are the same on every x86-64 machine.
 //! - `paper`: ResNet-50 and ViT-H/16 at 256x192 with the paper's schedule, for a GPU
