@@ -106,6 +106,33 @@ fn detections_match_mediapipe_and_feed_reconstruct() {
         assert_eq!(hand["right"], Value::Bool(boxes["hands_1.jpg"][k].right), "hand {k}");
     }
     assert!(!rec.join("hands_2_0.json").exists());
+
+    // Without a checkpoint, the same file's landmarks are fitted: the hands detected once.
+    let fitted = dir.path().join("fitted");
+    let result = hamer(&["reconstruct", "--images", s(&one), s(&two), "--boxes", s(&out), "--out", s(&fitted)]);
+    assert!(result.status.success(), "{}", String::from_utf8_lossy(&result.stderr));
+    let summary = hamer::output::RunSummary::read(fitted.join("summary.json")).unwrap();
+    assert_eq!((summary.method.as_str(), summary.hands_from.as_str()), ("fit", "boxes"));
+    for k in 0..2 {
+        let hand = hamer::output::HandOutput::read(fitted.join(format!("hands_1_{k}.json"))).unwrap();
+        assert_eq!(hand.right, boxes["hands_1.jpg"][k].right, "hand {k}");
+        let report = hand.fit.expect("a fitted hand has its report");
+        let [x0, y0, x1, y1] = hand.bbox;
+        assert!(report.reprojection_px < 0.05 * f64::from((x1 - x0).hypot(y1 - y0)), "{report:?}");
+    }
+    // A boxes file without landmarks cannot be fitted (named), and a broken landmark list
+    // is named too; nothing is written either way.
+    let plain = dir.path().join("plain.json");
+    std::fs::write(&plain, r#"{"hands_1.jpg": [{"bbox": [10, 10, 200, 200], "right": true}]}"#).unwrap();
+    let none = dir.path().join("none");
+    let err = fails(&["reconstruct", "--images", s(&one), "--boxes", s(&plain), "--out", s(&none)], &none);
+    assert!(err.contains("--method fit needs the detector's landmarks") && err.contains("hand 0 of hands_1.jpg"), "{err}");
+    let mut broken = det.clone();
+    broken["hands_1.jpg"][1]["world_keypoints"] = serde_json::json!([[0.0, 0.0, 0.0]]);
+    let broken_path = dir.path().join("broken.json");
+    std::fs::write(&broken_path, broken.to_string()).unwrap();
+    let err = fails(&["reconstruct", "--images", s(&one), "--boxes", s(&broken_path), "--out", s(&none)], &none);
+    assert!(err.contains("hands_1.jpg") && err.contains("world_keypoints") && err.contains("21 points"), "{err}");
 }
 
 #[test]
