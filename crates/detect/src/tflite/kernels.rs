@@ -114,7 +114,7 @@ pub(crate) fn pad_nhwc(x: &Tensor, [top, bottom, left, right]: [i64; 4], value: 
     let (n, h, w, c) = x.size4()?;
     let out = Tensor::f_empty([n, h + top + bottom, w + left + right, c], (x.kind(), x.device()))?;
     out.f_narrow(1, top, h)?.f_narrow(2, left, w)?.f_copy_(x)?;
-    let mut border = |dim: i64, start: i64, len: i64, rows: Option<(i64, i64)>| -> Result<(), tch::TchError> {
+    let border = |dim: i64, start: i64, len: i64, rows: Option<(i64, i64)>| -> Result<(), tch::TchError> {
         if len > 0 {
             let mut part = out.f_narrow(dim, start, len)?;
             if let Some((from, count)) = rows {
