@@ -355,8 +355,13 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
 fn image_jobs(args: &ReconstructArgs, detector: Option<&(HandDetector, Options)>, fit: bool) -> anyhow::Result<Vec<ImageJob>> {
     let paths = image_paths(&args.images)?;
     let boxes_file = args.boxes.as_deref().map(load_boxes_json).transpose()?;
-    // The detector's landmarks, where the boxes file is a `hamer detect` output.
-    let landmarks_file = args.boxes.as_deref().map(load_landmarks).transpose()?;
+    // The detector's landmarks, where the boxes file is a `hamer detect` output: needed by
+    // the fit, only shown on the sheet by the network (which then takes the boxes alone).
+    let landmarks_file = match args.boxes.as_deref() {
+        Some(path) if fit => Some(load_landmarks(path)?),
+        Some(path) => load_landmarks(path).ok(),
+        None => None,
+    };
     let keypoint_boxes = args.keypoints.as_deref().map(load_keypoint_boxes).transpose()?;
     if let (Some(KeypointBoxes::Image(_)), Some(file), true) = (&keypoint_boxes, &args.keypoints, paths.len() > 1) {
         bail!("--keypoints file {} describes one image but {} images were given", file.display(), paths.len());
