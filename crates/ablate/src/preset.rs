@@ -184,7 +184,7 @@ pub enum PresetError {
     #[error("preset {source_name}: unknown training preset `{name}` (expected one of {known:?} or a .toml file)")]
     UnknownTraining { source_name: String, name: String, known: &'static [&'static str] },
     #[error("preset {source_name}: training preset {reference}: {error}")]
-    Training { source_name: String, reference: String, error: hamer::train::TrainError },
+    Training { source_name: String, reference: String, error: Box<hamer::train::TrainError> },
 }
 
 impl Preset {
@@ -284,7 +284,7 @@ impl Preset {
 /// A training preset named in preset `source`: a built-in name or a `.toml` file relative
 /// to the preset's folder `dir`; its seed becomes the preset's.
 fn training(reference: &str, dir: Option<&Path>, seed: u64, source: &str) -> Result<TrainConfig, PresetError> {
-    let failed = |error| PresetError::Training { source_name: source.into(), reference: reference.into(), error };
+    let failed = |error| PresetError::Training { source_name: source.into(), reference: reference.into(), error: Box::new(error) };
     let mut cfg = if reference.ends_with(".toml") {
         let path = lexical(&dir.unwrap_or(Path::new("")).join(reference));
         let text = std::fs::read_to_string(&path).map_err(|e| failed(hamer::train::TrainError::Io { path: path.clone(), message: e.to_string() }))?;

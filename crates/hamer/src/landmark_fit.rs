@@ -38,6 +38,9 @@ use crate::inference::{project_full, HandReconstruction, IntrinsicsCamera};
 /// Number of landmarks (OpenPose hand order).
 pub const NUM_LANDMARKS: usize = 21;
 
+/// A posed hand: its vertices and its 21 keypoints, metres.
+type Posed = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+
 /// One hand as a landmark detector sees it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Landmarks {
@@ -205,7 +208,7 @@ impl LandmarkFitter {
     }
 
     /// Vertices and keypoints of `params` without translation (right-hand frame, metres).
-    fn posed(&self, params: &HandParams) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>), mano::ManoError> {
+    fn posed(&self, params: &HandParams) -> Result<Posed, mano::ManoError> {
         let mut out = ManoOutput::new();
         self.layer.forward(&ManoInput::axis_angle(1, &params.global_orient, &params.hand_pose, &params.betas), &mut out)?;
         let triples = |v: &[f64]| v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>();

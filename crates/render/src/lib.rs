@@ -21,7 +21,7 @@
 //!   views).
 //! * [`draw`]: OpenPose hand skeletons, boxes and text; [`sheet`]: [`Sheet`], labelled figure
 //!   grids; [`io`]: saving pictures as whole files (through `outfile`).
-//! * [`error`]: [`RenderError`].
+//! * [`error`] holds [`RenderError`].
 //!
 //! ```
 //! use render::{render, Camera, Material, Mesh, RenderSettings, Scene};

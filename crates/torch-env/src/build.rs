@@ -15,6 +15,8 @@
 //!
 //! `LIBTORCH` comes from `.cargo/config.toml` (the project venv's torch wheel, set up by
 //! `cargo xtask setup`) or from the user's environment.
+// The example above is a whole build.rs, `fn main` included.
+#![allow(clippy::needless_doctest_main)]
 use std::path::PathBuf;
 
 /// The build-time variable that carries libtorch's `lib/` folder into the crate

@@ -179,7 +179,7 @@ struct ImageJob {
 /// What reconstructs the hands (phase 2).
 enum Reconstructor {
     Network(Box<Hamer>),
-    Fit(LandmarkFitter),
+    Fit(Box<LandmarkFitter>),
 }
 
 /// Parses `fx,fy,cx,cy`.
@@ -241,7 +241,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
         (Some(path), Method::Network) => Reconstructor::Network(Box::new(
             checkpoint::load(path, config.as_ref(), &mano_model, device).with_context(|| format!("loading {}", path.display()))?,
         )),
-        (_, _) => Reconstructor::Fit(LandmarkFitter::new(&mano_model)?),
+        (_, _) => Reconstructor::Fit(Box::new(LandmarkFitter::new(&mano_model)?)),
     };
     let detector = match source {
         HandSource::Detector => {

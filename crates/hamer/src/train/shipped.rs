@@ -55,7 +55,7 @@ pub fn record(name: &str) -> Option<&'static str> {
 
 /// Where a run's backbone weights come from: `"shipped:NAME"` or a file path in TOML.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Deserialize)]
-#[serde(try_from = "String")]
+#[serde(from = "String")]
 pub enum BackboneInit {
     /// One of [`NAMES`].
     Shipped(String),
@@ -109,11 +109,12 @@ impl std::str::FromStr for BackboneInit {
     }
 }
 
-impl TryFrom<String> for BackboneInit {
-    type Error = std::convert::Infallible;
-
-    fn try_from(s: String) -> std::result::Result<Self, Self::Error> {
-        s.parse()
+impl From<String> for BackboneInit {
+    fn from(s: String) -> Self {
+        match s.parse() {
+            Ok(init) => init,
+            Err(never) => match never {},
+        }
     }
 }
 
