@@ -26,7 +26,7 @@ use super::image_paths;
 /// `hamer reconstruct --boxes` file. It is written only when every image was read.
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Examples:\n  hamer detect --images photos/ --out detections.json\n  hamer detect --images a.jpg b.png --max-hands 4 --min-score 0.6 --out det.json\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --boxes detections.json --out out/"
+    after_help = "Examples:\n  hamer detect --images photos/ --out detections.json\n  hamer detect --images a.jpg b.png --max-hands 4 --min-score 0.6 --out det.json\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --boxes detections.json --out out/\n  hamer reconstruct --images photos/ --boxes detections.json --out out/   # fits the landmarks, no checkpoint"
 )]
 pub struct DetectArgs {
     /// Image files, or one folder (its .png/.jpg/.jpeg files, sorted by name).
