@@ -118,6 +118,12 @@ fn channels_last(t: Tensor) -> Result<Tensor, tch::TchError> {
     }
 }
 
+/// A channels-last NCHW tensor padded spatially through its NHWC view ([`pad_nhwc`]), so
+/// the result is channels-last too.
+fn pad_channels_last(x: &Tensor, pads: [i64; 4], value: f64) -> Result<Tensor, tch::TchError> {
+    pad_nhwc(&x.f_permute([0, 2, 3, 1])?, pads, value)?.f_permute([0, 3, 1, 2])
+}
+
 impl Value {
     fn natural(t: Tensor) -> Self {
         Value { t, nchw: false }
@@ -671,9 +677,7 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
             let (x, pad) = if top == bottom && left == right {
                 (x, [top, left])
             } else {
-                // Padded as NHWC, so the result stays channels-last.
-                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| pad_nhwc(&t, [top, bottom, left, right], 0.0)).and_then(|t| t.f_permute([0, 3, 1, 2]));
-                (padded.map_err(torch)?, [0, 0])
+                (pad_channels_last(&x, [top, bottom, left, right], 0.0).map_err(torch)?, [0, 0])
             };
             let y = x.f_conv2d(weight, bias.as_ref(), options.stride, pad, options.dilation, *groups).map_err(torch)?;
             Value::nchw(activate(y, options.activation).map_err(torch)?).map_err(torch)?
@@ -705,8 +709,7 @@ fn eval(step: &Step, args: &[Value], n: i64) -> Result<Value, TfliteError> {
             let (x, pad) = if symmetric {
                 (x, [top, left])
             } else {
-                let padded = x.f_permute([0, 2, 3, 1]).and_then(|t| pad_nhwc(&t, [top, bottom, left, right], f64::NEG_INFINITY)).and_then(|t| t.f_permute([0, 3, 1, 2]));
-                (padded.map_err(torch)?, [0, 0])
+                (pad_channels_last(&x, [top, bottom, left, right], f64::NEG_INFINITY).map_err(torch)?, [0, 0])
             };
             let y = x.f_max_pool2d(options.filter, options.stride, pad, [1, 1], false).map_err(torch)?;
             Value::nchw(activate(y, options.activation).map_err(torch)?).map_err(torch)?
