@@ -155,11 +155,34 @@ fn validate_bbox(bbox: [f64; 4]) -> Result<[f32; 4], BoxError> {
 /// # Errors
 /// [`BoxError::Io`] when the file cannot be read, and the errors of [`parse_boxes_json`].
 pub fn load_boxes_json(path: &Path) -> Result<BTreeMap<String, Vec<HandBox>>, BoxError> {
+    Ok(only_boxes(load_detections_json(path)?))
+}
+
+/// One hand of a boxes file with the landmarks `hamer detect` writes beside its box, where
+/// the entry has them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxedHand {
+    pub hand: HandBox,
+    /// `keypoints_2d`: 21 `[x, y]`, image pixels.
+    pub keypoints_2d: Option<[[f64; 2]; HAND_KEYPOINTS]>,
+    /// `world_keypoints`: 21 `[x, y, z]`, metres.
+    pub world_keypoints: Option<[[f64; 3]; HAND_KEYPOINTS]>,
+}
+
+/// Reads a `boxes.json` file like [`load_boxes_json`], keeping each hand's landmarks.
+///
+/// # Errors
+/// As [`load_boxes_json`].
+pub fn load_detections_json(path: &Path) -> Result<BTreeMap<String, Vec<BoxedHand>>, BoxError> {
     let text = std::fs::read_to_string(path).map_err(|source| BoxError::Io {
         path: path.into(),
         source,
     })?;
-    parse_boxes_json(&text, path)
+    parse_detections_json(&text, path)
+}
+
+fn only_boxes(file: BTreeMap<String, Vec<BoxedHand>>) -> BTreeMap<String, Vec<HandBox>> {
+    file.into_iter().map(|(image, hands)| (image, hands.into_iter().map(|h| h.hand).collect())).collect()
 }
 
 /// Parses `boxes.json` text; `path` only names the source in errors.
@@ -173,6 +196,17 @@ pub fn parse_boxes_json(
     text: &str,
     path: &Path,
 ) -> Result<BTreeMap<String, Vec<HandBox>>, BoxError> {
+    Ok(only_boxes(parse_detections_json(text, path)?))
+}
+
+/// Parses `boxes.json` text like [`parse_boxes_json`], keeping each hand's landmarks.
+///
+/// # Errors
+/// As [`parse_boxes_json`].
+pub fn parse_detections_json(
+    text: &str,
+    path: &Path,
+) -> Result<BTreeMap<String, Vec<BoxedHand>>, BoxError> {
     let value: Value = serde_json::from_str(text).map_err(|source| BoxError::Json {
         path: path.into(),
         source,
@@ -221,7 +255,7 @@ pub fn parse_boxes_json(
                     ),
                 ));
             }
-            check_detection_fields(fields).map_err(|m| fmt(entry.clone(), m))?;
+            let (keypoints_2d, world_keypoints) = detection_fields(fields).map_err(|m| fmt(entry.clone(), m))?;
             let bbox = number_array::<4>(fields, "bbox").map_err(|m| fmt(entry.clone(), m))?;
             let right = match fields.get("right") {
                 Some(Value::Bool(b)) => *b,
@@ -237,7 +271,7 @@ pub fn parse_boxes_json(
                 None => return Err(fmt(entry, "missing field \"right\"".into())),
             };
             let bbox = validate_bbox(bbox).map_err(|e| at(e, path, &entry))?;
-            parsed.push(HandBox { bbox, right });
+            parsed.push(BoxedHand { hand: HandBox { bbox, right }, keypoints_2d, world_keypoints });
         }
         out.insert(image, parsed);
     }
@@ -550,9 +584,11 @@ fn hand_keypoints(
     Ok(Some(hand))
 }
 
-/// Checks the optional [`DETECTION_FIELDS`] of one hand: finite scores, 21 points of 2 and 3
-/// finite coordinates.
-fn check_detection_fields(fields: &Map<String, Value>) -> Result<(), String> {
+/// The landmarks among the optional [`DETECTION_FIELDS`] of one hand, all of them checked:
+/// finite scores, 21 points of 2 and 3 finite coordinates.
+type DetectionLandmarks = (Option<[[f64; 2]; HAND_KEYPOINTS]>, Option<[[f64; 3]; HAND_KEYPOINTS]>);
+
+fn detection_fields(fields: &Map<String, Value>) -> Result<DetectionLandmarks, String> {
     for field in ["score", "handedness_score"] {
         match fields.get(field) {
             None => {}
@@ -560,22 +596,27 @@ fn check_detection_fields(fields: &Map<String, Value>) -> Result<(), String> {
             Some(v) => return Err(format!("field {field:?} must be a finite number, found {}", kind(v))),
         }
     }
-    for (field, dims) in [("keypoints_2d", 2), ("world_keypoints", 3)] {
-        let Some(value) = fields.get(field) else { continue };
-        let Value::Array(points) = value else {
-            return Err(format!("field {field:?} must be a list of {HAND_KEYPOINTS} points, found {}", kind(value)));
-        };
-        if points.len() != HAND_KEYPOINTS {
-            return Err(format!("field {field:?} must hold {HAND_KEYPOINTS} points, found {}", points.len()));
-        }
-        for (i, p) in points.iter().enumerate() {
-            let ok = p.as_array().is_some_and(|c| c.len() == dims && c.iter().all(|v| v.as_f64().is_some_and(f64::is_finite)));
-            if !ok {
-                return Err(format!("field {field:?}[{i}] must be {dims} finite numbers, found {}", kind(p)));
-            }
-        }
+    Ok((points::<2>(fields, "keypoints_2d")?, points::<3>(fields, "world_keypoints")?))
+}
+
+/// The 21 points of `D` finite coordinates of an optional field.
+fn points<const D: usize>(fields: &Map<String, Value>, field: &str) -> Result<Option<[[f64; D]; HAND_KEYPOINTS]>, String> {
+    let Some(value) = fields.get(field) else { return Ok(None) };
+    let Value::Array(list) = value else {
+        return Err(format!("field {field:?} must be a list of {HAND_KEYPOINTS} points, found {}", kind(value)));
+    };
+    if list.len() != HAND_KEYPOINTS {
+        return Err(format!("field {field:?} must hold {HAND_KEYPOINTS} points, found {}", list.len()));
     }
-    Ok(())
+    let mut out = [[0.0; D]; HAND_KEYPOINTS];
+    for (i, (p, slot)) in list.iter().zip(&mut out).enumerate() {
+        let coords = p.as_array().filter(|c| c.len() == D).map(|c| c.iter().map(|v| v.as_f64().filter(|x| x.is_finite())).collect::<Option<Vec<f64>>>());
+        let Some(Some(coords)) = coords else {
+            return Err(format!("field {field:?}[{i}] must be {D} finite numbers, found {}", kind(p)));
+        };
+        slot.copy_from_slice(&coords);
+    }
+    Ok(Some(out))
 }
 
 /// `N` numbers of a field, or a message naming the field and what is wrong.

@@ -20,13 +20,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use data::boxes::{load_boxes_json, load_keypoint_boxes, HandBox, KeypointBoxes};
+use data::boxes::{load_detections_json, load_keypoint_boxes, HandBox, KeypointBoxes};
 use data::camera::Intrinsics;
 use hamer::checkpoint;
 use data::preprocess::{load_rgb, preprocess_hand, CropInfo, HandCrop, DEFAULT_RESCALE_FACTOR};
 use detect::hands::{suppress_duplicates, HandDetector, Options, DUPLICATE_LANDMARK_DISTANCE};
 use hamer::inference::{reconstruct_crops, HandReconstruction};
-use hamer::landmark_fit::{LandmarkFitter, Landmarks, NUM_LANDMARKS};
+use hamer::landmark_fit::{LandmarkFitter, Landmarks};
 use hamer::model::Hamer;
 use hamer::output::{to_json_text, HandOutput, HandSummary, ImageSummary, RunSummary, METHOD_FIT, METHOD_NETWORK};
 use rayon::prelude::*;
@@ -354,14 +354,9 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
 /// the hands come from the detector.
 fn image_jobs(args: &ReconstructArgs, detector: Option<&(HandDetector, Options)>, fit: bool) -> anyhow::Result<Vec<ImageJob>> {
     let paths = image_paths(&args.images)?;
-    let boxes_file = args.boxes.as_deref().map(load_boxes_json).transpose()?;
-    // The detector's landmarks, where the boxes file is a `hamer detect` output: needed by
-    // the fit, only shown on the sheet by the network (which then takes the boxes alone).
-    let landmarks_file = match args.boxes.as_deref() {
-        Some(path) if fit => Some(load_landmarks(path)?),
-        Some(path) => load_landmarks(path).ok(),
-        None => None,
-    };
+    // With the detector's landmarks where the file is a `hamer detect` output: needed by the
+    // fit, only shown on the sheet by the network.
+    let boxes_file = args.boxes.as_deref().map(load_detections_json).transpose()?;
     let keypoint_boxes = args.keypoints.as_deref().map(load_keypoint_boxes).transpose()?;
     if let (Some(KeypointBoxes::Image(_)), Some(file), true) = (&keypoint_boxes, &args.keypoints, paths.len() > 1) {
         bail!("--keypoints file {} describes one image but {} images were given", file.display(), paths.len());
@@ -383,19 +378,22 @@ fn image_jobs(args: &ReconstructArgs, detector: Option<&(HandDetector, Options)>
         let mut landmarks = Vec::new();
         let boxes = match (&boxes_file, &keypoint_boxes, detector) {
             (Some(map), _, _) => {
-                let boxes = map.get(&name).cloned().unwrap_or_default();
-                let found = landmarks_file.as_ref().and_then(|m| m.get(&name)).cloned().unwrap_or_default();
+                let hands = map.get(&name).map(Vec::as_slice).unwrap_or_default();
+                let found: Vec<Option<Landmarks>> = hands
+                    .iter()
+                    .map(|h| Some(Landmarks { image: h.keypoints_2d?, world: h.world_keypoints?, right: h.hand.right }))
+                    .collect();
                 // Every hand of the image with its landmarks, or none (boxes only).
-                if found.len() == boxes.len() && found.iter().all(Option::is_some) {
+                if found.iter().all(Option::is_some) {
                     landmarks = found.into_iter().flatten().collect();
                 } else if fit {
-                    let k = found.iter().position(Option::is_none).unwrap_or(found.len());
+                    let k = found.iter().position(Option::is_none).unwrap_or_default();
                     bail!(
                         "--method fit needs the detector's landmarks, but hand {k} of {name} in {} has no `keypoints_2d` and `world_keypoints` (write the file with `hamer detect`, or give --checkpoint for the network)",
                         args.boxes.as_deref().map(Path::display).map(|d| d.to_string()).unwrap_or_default()
                     );
                 }
-                boxes
+                hands.iter().map(|h| h.hand).collect()
             }
             (None, Some(KeypointBoxes::Image(b)), _) => b.clone(),
             (None, Some(KeypointBoxes::Images(map)), _) => map.get(&name).cloned().unwrap_or_default(),
@@ -421,49 +419,6 @@ fn image_jobs(args: &ReconstructArgs, detector: Option<&(HandDetector, Options)>
     }
     progress.finish_and_clear();
     Ok(jobs)
-}
-
-/// The landmarks of every hand of a boxes file (by image file name, in the file's order):
-/// `Some` where the entry has the `keypoints_2d` (21 x [x, y] pixels) and `world_keypoints`
-/// (21 x [x, y, z] metres) of `hamer detect`, `None` where it has neither. The file has been
-/// read as a boxes file already, so only these two fields are checked here.
-fn load_landmarks(path: &Path) -> anyhow::Result<BTreeMap<String, Vec<Option<Landmarks>>>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let value: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-    let mut out = BTreeMap::new();
-    for (image, hands) in value.as_object().into_iter().flatten() {
-        let mut list = Vec::new();
-        for (k, hand) in hands.as_array().into_iter().flatten().enumerate() {
-            let entry = || format!("{}: {image}[{k}]", path.display());
-            let (kp, world) = (hand.get("keypoints_2d"), hand.get("world_keypoints"));
-            let points = |v: &serde_json::Value, dims: usize, field: &str| -> anyhow::Result<Vec<f64>> {
-                let rows = v.as_array().filter(|r| r.len() == NUM_LANDMARKS).with_context(|| format!("{}: `{field}` must be a list of {NUM_LANDMARKS} points", entry()))?;
-                let mut flat = Vec::with_capacity(NUM_LANDMARKS * dims);
-                for row in rows {
-                    let p = row.as_array().filter(|p| p.len() == dims).with_context(|| format!("{}: each point of `{field}` must have {dims} numbers", entry()))?;
-                    for c in p {
-                        flat.push(c.as_f64().filter(|x| x.is_finite()).with_context(|| format!("{}: `{field}` holds {c}, not a finite number", entry()))?);
-                    }
-                }
-                Ok(flat)
-            };
-            list.push(match (kp, world) {
-                (None, None) => None,
-                (Some(kp), Some(world)) => {
-                    let (kp, world) = (points(kp, 2, "keypoints_2d")?, points(world, 3, "world_keypoints")?);
-                    let right = hand.get("right").and_then(serde_json::Value::as_bool).with_context(|| format!("{}: `right` must be true or false", entry()))?;
-                    Some(Landmarks {
-                        image: std::array::from_fn(|j| [kp[2 * j], kp[2 * j + 1]]),
-                        world: std::array::from_fn(|j| [world[3 * j], world[3 * j + 1], world[3 * j + 2]]),
-                        right,
-                    })
-                }
-                _ => bail!("{}: `keypoints_2d` and `world_keypoints` come together (as `hamer detect` writes them); one of them is missing", entry()),
-            });
-        }
-        out.insert(image.clone(), list);
-    }
-    Ok(out)
 }
 
 /// A progress bar over `len` `unit`s, drawn only when `shown`.
