@@ -5,7 +5,8 @@
 //!
 //! - `setup`: creates the project venv with PyPI's `torch==2.13.0` (the libtorch
 //!   that `tch 0.26` expects) and links it where `.cargo/config.toml` looks, then
-//!   installs MediaPipe's hand models (`models.rs`) for `hamer detect`.
+//!   installs MediaPipe's hand models (`models.rs`) for `hamer detect` and the npm
+//!   packages of the glTF tests (`node.rs`).
 //! - `test`: `setup` when needed, then the whole workspace's tests.
 //! - `ablate`: the paper's data/model ablation grid (`setup` when needed).
 //! - `bench-detect` (`bench_detect.rs`): the hand detector against the `mediapipe` package.
@@ -24,6 +25,7 @@ mod ablate;
 mod bench_detect;
 mod convert;
 mod models;
+mod node;
 mod setup;
 mod shell;
 mod test;
@@ -38,6 +40,7 @@ usage: cargo xtask <task> [args]
 tasks:
   setup             create .venv with torch==2.13.0 (libtorch for tch) and link it for cargo;
                     install MediaPipe's hand models (from PyPI's mediapipe==0.10.21 wheel)
+                    and the glTF tests' npm packages (gltf-validator, three; npm ci)
   test [-- ARGS]    run setup if needed, then `cargo test --workspace [ARGS]`
   ablate [ARGS]     run the data/model ablation grid (see `cargo xtask ablate --help`)
   bench-detect [--runs N] [--images DIR]

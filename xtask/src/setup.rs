@@ -9,7 +9,7 @@
 //! `cargo test` and `cargo run -p hamer` work without exported variables.
 //!
 //! Then it installs MediaPipe's hand models for `crates/detect` from PyPI's mediapipe
-//! wheel (`models.rs`).
+//! wheel (`models.rs`), and the two npm packages the glTF tests run (`node.rs`).
 //!
 //! Idempotent: a finished torch setup is recorded in `.venv/hamer-setup.json` and a
 //! second run only checks it; the models step checks the files it installed.
@@ -19,6 +19,7 @@ use std::process::Command;
 use anyhow::{bail, Context, Result};
 
 use crate::models;
+use crate::node;
 use crate::shell::{project_root, run_echo};
 
 /// The PyTorch release whose libtorch `tch 0.26` is built against.
@@ -44,10 +45,11 @@ pub struct Env {
     pub models: PathBuf,
 }
 
-/// The torch step, then the hand-models step.
+/// The torch step, the hand-models step, then the node step.
 pub fn run(mode: Mode) -> Result<Env> {
     let (venv, libtorch) = torch(mode)?;
     let models = models::run(mode, &venv_python(&venv)).context("cannot install MediaPipe's hand models")?;
+    node::run(mode).context("cannot install the node packages of the glTF tests")?;
     Ok(Env { libtorch, models })
 }
 

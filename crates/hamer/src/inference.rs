@@ -115,6 +115,29 @@ impl HandReconstruction {
         render::Mesh::new(name, positions, faces)
     }
 
+    /// The hand's pose for [`mano::gltf`]: its rotations on its own side (a left hand's are
+    /// mirrored, `M R M`, for the mirrored right-hand model, [`mano::ManoModel::mirrored`]) and
+    /// the full-image translation, so the exported file poses the mesh of
+    /// [`Self::camera_mesh`] (export it with [`mano::gltf::Axes::Camera`] and
+    /// [`Self::betas`]).
+    pub fn gltf_frame(&self) -> mano::gltf::Frame {
+        let widen = |m: &[[f32; 3]; 3]| {
+            let m = m.map(|r| r.map(f64::from));
+            if self.crop.right {
+                m
+            } else {
+                mano::geometry::mirror_matrix(&m)
+            }
+        };
+        let mut frame = mano::gltf::Frame::rest();
+        frame.rotations[0] = widen(&self.global_orient);
+        for (r, m) in frame.rotations[1..].iter_mut().zip(&self.hand_pose) {
+            *r = widen(m);
+        }
+        frame.transl = self.camera.cam_t.map(f64::from);
+        frame
+    }
+
     /// HaMeR's full-image camera ([`Self::camera`]) as a render camera of the input image's
     /// size, identity pose.
     ///

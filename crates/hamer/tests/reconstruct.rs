@@ -140,6 +140,7 @@ fn reconstruct_writes_consistent_results_and_mirrors_left_hands() {
         "--side-view",
         "--top-view",
         "--save-mesh",
+        "--save-gltf",
         "--full-frame",
         "--out",
         s(&out),
@@ -150,7 +151,7 @@ fn reconstruct_writes_consistent_results_and_mirrors_left_hands() {
         String::from_utf8_lossy(&result.stderr)
     );
     for stem in ["right_0", "left_0"] {
-        for suffix in [".json", ".obj", "_front.png", "_side.png", "_top.png"] {
+        for suffix in [".json", ".obj", ".glb", "_front.png", "_side.png", "_top.png"] {
             assert!(
                 out.join(format!("{stem}{suffix}")).is_file(),
                 "{stem}{suffix}"
@@ -239,6 +240,27 @@ fn reconstruct_writes_consistent_results_and_mirrors_left_hands() {
         )))
         .unwrap();
         assert_eq!((obj_v.len(), obj_f.len()), (778, 1538));
+        // The glTF file, evaluated as the glTF specification defines skinning and morphing,
+        // poses the same mesh: the JSON's vertices plus the full-image translation (the
+        // camera frame turned 180 degrees about x into glTF's +Y up), the model's triangles
+        // re-wound for a left hand.
+        let stem = if hand == &r { "right" } else { "left" };
+        let doc = gltf_eval::Document::from_path(out.join(format!("{stem}_0.glb"))).unwrap();
+        let posed = doc.evaluate(None).unwrap();
+        let prim = &posed.primitives[0];
+        let camera_vertices: Vec<[f64; 3]> = verts.iter().map(|v| [v[0] + t[0], -(v[1] + t[1]), -(v[2] + t[2])]).collect();
+        let worst = prim
+            .positions
+            .iter()
+            .zip(&camera_vertices)
+            .map(|(g, v)| (0..3).map(|k| (g[k] - v[k]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "{stem}: the glTF hand is {worst:e} m off the reconstruction");
+        let mut faces = mano::ManoModel::builtin(mano::Side::Right).faces;
+        if hand == &l {
+            mano::geometry::mirror_faces(&mut faces);
+        }
+        assert_eq!(prim.triangles, faces, "{stem}: the glTF triangles");
     }
     // Mirror symmetry: identical crops, so the network outputs are identical and
     // the left hand is the exact x-mirror of the right one.

@@ -26,7 +26,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use clap::Parser;
 use mano::fit::{FitOptions, FitResult, Fitter, PinholeCamera, Target, Target2d, Target3d};
-use mano::{ManoModel, Side, NUM_KEYPOINTS};
+use mano::{ManoModel, NUM_KEYPOINTS};
 use serde_json::{json, Map, Value};
 
 /// Fit a MANO hand model to 3D or 2D keypoints.
@@ -188,16 +188,7 @@ fn main() -> std::process::ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let side = if args.left { Side::Left } else { Side::Right };
-    let model = if args.model == "builtin" {
-        ManoModel::builtin(side)
-    } else {
-        let mut m = ManoModel::from_path(&args.model)?;
-        if args.left {
-            m.side = Side::Left;
-        }
-        m
-    };
+    let model = ManoModel::from_arg(&args.model, args.left)?;
     let path = args.keypoints.display();
     let text =
         std::fs::read_to_string(&args.keypoints).with_context(|| format!("cannot read {path}"))?;

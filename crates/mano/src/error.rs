@@ -93,6 +93,14 @@ pub enum ManoError {
         /// The number of elements given.
         found: usize,
     },
+    /// A parameter file's entry is invalid (`at` names the file, entry and key).
+    #[error("{at}: {reason}")]
+    InvalidParams {
+        /// Where: `FILE: params[3].betas`.
+        at: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// A forward-pass input is out of its valid range.
     #[error("input `{name}`: {reason}")]
     InvalidInput {

@@ -15,6 +15,8 @@
 //!   per step), f32 by default or f64, with axis-angle, matrix, HaMeR-6D or PCA inputs; outputs
 //!   vertices, the 16 MANO joints and the 21 OpenPose keypoints (HaMeR's order).
 //! * [`rotation`] and [`geometry`]: rotation conversions, left/right mirroring, normals, OBJ.
+//! * [`gltf`]: the hand as a rigged, animated glTF 2.0 file (skeleton, skin, pose correctives
+//!   as morph targets) that reproduces the forward pass exactly.
 //!
 //! Conventions (metres, joint order, fingertip ids, OpenPose order) are the constants in
 //! [`model`]: [`PARENTS`], [`FINGERTIP_VERTEX_IDS`], [`MANO_TO_OPENPOSE`].
@@ -49,6 +51,7 @@
 //! * [`layer`] and [`lbs`]: the forward pass ([`ManoLayer`]) and its steps; [`scalar`]: f32/f64;
 //! * [`rotation`] and [`geometry`]: rotation conversions, mirroring, normals, OBJ;
 //! * [`fit`]: fitting MANO to 2D or 3D keypoints;
+//! * [`gltf`]: rigged glTF 2.0 export; [`params`]: MANO parameters as JSON (the examples' files);
 //! * [`error`]: the error type, [`ManoError`];
 //! * [`pickle`]: the safe pickle reader, re-exported so that `mano::pickle::parse` keeps working.
 
@@ -56,10 +59,12 @@ pub mod builtin;
 pub mod error;
 pub mod fit;
 pub mod geometry;
+pub mod gltf;
 pub mod layer;
 pub mod lbs;
 mod load;
 pub mod model;
+pub mod params;
 pub mod rotation;
 pub mod scalar;
 

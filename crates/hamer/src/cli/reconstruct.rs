@@ -43,7 +43,8 @@ use super::image_paths;
 /// pixels, the 778 vertices, whether it is a right hand), `<stem>_<k>_front.png` (the hand
 /// over the image), with `--side-view` / `--top-view` `<stem>_<k>_side.png` /
 /// `<stem>_<k>_top.png`, with `--save-mesh` `<stem>_<k>.obj` (camera frame, full-image
-/// translation applied), with `--full-frame` `<stem>_all.png` (all hands over the image);
+/// translation applied), with `--save-gltf` `<stem>_<k>.glb` (the same mesh as a rigged glTF
+/// 2.0 hand: skeleton, skin, pose correctives, see `mano::gltf`), with `--full-frame` `<stem>_all.png` (all hands over the image);
 /// and a run summary `summary.json`. Both JSON documents carry a `schema_version` (1); their
 /// fields, units and frames are documented with the library's `hamer::output` module.
 ///
@@ -63,7 +64,7 @@ use super::image_paths;
 /// (its `keypoints_2d` and `world_keypoints`), so a run can fit hands detected earlier.
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Examples:\n  hamer reconstruct --images photos/ --side-view --top-view --full-frame --out out/\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --out out/\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --boxes boxes.json --out out/\n  hamer reconstruct --checkpoint tiny.safetensors --mano builtin --images a.jpg b.png \\\n      --intrinsics 1000,1000,320,240 --side-view --save-mesh --out out/"
+    after_help = "Examples:\n  hamer reconstruct --images photos/ --side-view --top-view --full-frame --out out/\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --out out/\n  hamer reconstruct --checkpoint hamer.safetensors --images photos/ --boxes boxes.json --out out/\n  hamer reconstruct --checkpoint tiny.safetensors --mano builtin --images a.jpg b.png \\\n      --intrinsics 1000,1000,320,240 --side-view --save-mesh --out out/\n  hamer reconstruct --images photos/ --save-gltf --out out/   # rigged .glb hands for Blender"
 )]
 pub struct ReconstructArgs {
     /// Checkpoint (safetensors, official key names); needed by `--method network`.
@@ -112,6 +113,11 @@ pub struct ReconstructArgs {
     /// Write each hand's mesh as OBJ.
     #[arg(long)]
     save_mesh: bool,
+    /// Write each hand as a rigged glTF 2.0 file (`<stem>_<k>.glb`: skeleton, skin weights,
+    /// pose correctives as morph targets; camera frame turned to glTF's +Y up, full-image
+    /// translation applied) for Blender, three.js and game engines.
+    #[arg(long)]
+    save_gltf: bool,
     /// Also render all hands of an image together over it.
     #[arg(long)]
     full_frame: bool,
@@ -297,7 +303,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     };
 
     // Phase 3: every output in memory.
-    let outputs = Outputs::new(&args, &mano_model.faces);
+    let outputs = Outputs::new(&args, &mano_model);
     let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     let mut summary_images = Vec::new();
     let mut sheet_rows = Vec::new();
@@ -439,6 +445,8 @@ struct Outputs<'a> {
     faces: &'a [[u32; 3]],
     rescale_factor: f32,
     save_mesh: bool,
+    /// The right-hand model and its mirror, for `--save-gltf`.
+    gltf_models: Option<[mano::ManoModel; 2]>,
     full_frame: bool,
     /// The pictures of every hand: always the overlay, the turned views on request.
     views: Vec<(View, &'static str)>,
@@ -446,7 +454,8 @@ struct Outputs<'a> {
 }
 
 impl<'a> Outputs<'a> {
-    fn new(args: &'a ReconstructArgs, faces: &'a [[u32; 3]]) -> Self {
+    fn new(args: &'a ReconstructArgs, mano_model: &'a mano::ManoModel) -> Self {
+        let faces = &mano_model.faces;
         let mut views = vec![(View::Front, "front")];
         if args.side_view {
             views.push((View::Side, "side"));
@@ -459,6 +468,7 @@ impl<'a> Outputs<'a> {
             faces,
             rescale_factor: args.rescale_factor,
             save_mesh: args.save_mesh,
+            gltf_models: args.save_gltf.then(|| [mano_model.clone(), mano_model.mirrored()]),
             full_frame: args.full_frame,
             views,
             settings: RenderSettings::preview(),
@@ -480,6 +490,15 @@ impl<'a> Outputs<'a> {
                 let obj = mano::geometry::obj_string(mesh.positions(), mesh.faces());
                 files.push((self.out.join(format!("{base}.obj")), obj.into_bytes()));
                 hand_files.push(format!("{base}.obj"));
+            }
+            if let Some(models) = &self.gltf_models {
+                let model = &models[usize::from(!hand.crop.right)];
+                let betas: Vec<f64> = hand.betas.iter().map(|&b| f64::from(b)).collect();
+                let options = mano::gltf::ExportOptions { fps: 30.0, axes: mano::gltf::Axes::Camera, name: base.clone() };
+                let glb = mano::gltf::to_glb(model, &betas, &[hand.gltf_frame()], &options)
+                    .with_context(|| format!("{}: hand {k}: glTF export", job.path.display()))?;
+                files.push((self.out.join(format!("{base}.glb")), glb));
+                hand_files.push(format!("{base}.glb"));
             }
             let camera = hand.render_camera()?;
             let pictures = render::figure_views(std::slice::from_ref(&mesh), &camera, &job.image, &view_kinds, &self.settings)?;

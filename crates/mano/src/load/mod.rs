@@ -42,6 +42,25 @@ impl ManoModel {
         }
     }
 
+    /// The model a command-line argument names: `builtin` is the built-in hand
+    /// ([`ManoModel::builtin`]), anything else a model file ([`ManoModel::from_path`]).
+    /// `left` asks for a left hand: the built-in left hand, or the file declared a left-hand
+    /// model whatever its name.
+    ///
+    /// # Errors
+    /// Those of [`ManoModel::from_path`].
+    pub fn from_arg(arg: &str, left: bool) -> Result<ManoModel> {
+        let side = if left { Side::Left } else { Side::Right };
+        if arg == "builtin" {
+            return Ok(ManoModel::builtin(side));
+        }
+        let mut model = ManoModel::from_path(arg)?;
+        if left {
+            model.side = Side::Left;
+        }
+        Ok(model)
+    }
+
     /// Loads an `.npz` archive with MANO's keys (`np.savez` of the pickle's arrays).
     ///
     /// # Errors
