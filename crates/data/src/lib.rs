@@ -8,7 +8,8 @@
 //! * [`sample`]: the labelled sample every source produces; boxes from keypoints.
 //! * [`synth`]: the synthetic world (domains, hand models, renders), with
 //!   [`background`] and [`occluder`] for its scenes and [`rng`] for its seeding.
-//! * [`readers`]: FreiHAND, HInt and COCO-WholeBody files into samples.
+//! * [`readers`]: FreiHAND, HInt and COCO-WholeBody files into samples; [`hamer_tars`]:
+//!   HaMeR's released training shards (webdataset tars), filters and crops as the official loader.
 //! * [`store`]: the on-disk dataset store (safetensors shards + an index with the
 //!   generating configuration's hash); subsets by fraction.
 //! * [`augment`]: HaMeR's training crop and augmentation; [`loader`]: deterministic batches.
@@ -33,6 +34,7 @@ pub mod augment;
 pub mod background;
 pub mod boxes;
 pub mod camera;
+pub mod hamer_tars;
 pub mod loader;
 pub mod occluder;
 pub mod preprocess;

@@ -354,6 +354,63 @@ pub fn patch_transform(cx: f32, cy: f32, src_size: f32, dst_size: f32) -> [[f64;
     ]
 }
 
+/// `cv2.getAffineTransform` of three float32 point pairs, with OpenCV's arithmetic: the 6x6
+/// system `[x y 1 0 0 0; 0 0 0 x y 1] m = (u, v)` solved by Gaussian elimination with
+/// partial pivoting (multipliers `a_ji · (1 / pivot)`, back substitution dividing by the
+/// pivot), in float64. Bit for bit the matrix OpenCV returns (checked on 3000 random boxes
+/// against opencv-python-headless 5.1.0), which matters where a source coordinate falls
+/// exactly halfway between two float32 values.
+pub fn get_affine_transform(src: [[f32; 2]; 3], dst: [[f32; 2]; 3]) -> [[f64; 3]; 2] {
+    let mut a = [[0f64; 6]; 6];
+    let mut b = [0f64; 6];
+    for i in 0..3 {
+        let (x, y) = (src[i][0] as f64, src[i][1] as f64);
+        a[2 * i][..3].copy_from_slice(&[x, y, 1.0]);
+        a[2 * i + 1][3..].copy_from_slice(&[x, y, 1.0]);
+        b[2 * i] = dst[i][0] as f64;
+        b[2 * i + 1] = dst[i][1] as f64;
+    }
+    for i in 0..6 {
+        let mut k = i;
+        for j in i + 1..6 {
+            if a[j][i].abs() > a[k][i].abs() {
+                k = j;
+            }
+        }
+        a.swap(i, k);
+        b.swap(i, k);
+        if a[i][i] == 0.0 {
+            // Degenerate points (OpenCV returns zeros).
+            return [[0.0; 3]; 2];
+        }
+        let recip = 1.0 / a[i][i];
+        for j in i + 1..6 {
+            let l = a[j][i] * recip;
+            for c in i + 1..6 {
+                a[j][c] -= l * a[i][c];
+            }
+            b[j] -= l * b[i];
+        }
+    }
+    for i in (0..6).rev() {
+        let mut s = b[i];
+        for c in i + 1..6 {
+            s -= a[i][c] * b[c];
+        }
+        b[i] = s / a[i][i];
+    }
+    [[b[0], b[1], b[2]], [b[3], b[4], b[5]]]
+}
+
+/// `gen_trans_from_patch_cv` without rotation or augmentation scale, solved as OpenCV solves
+/// it ([`get_affine_transform`]): the square of side `src_size` centred at `(cx, cy)` onto
+/// the `dst_size` square, the three point pairs built in float32 as HaMeR builds them.
+pub fn patch_transform_cv(cx: f32, cy: f32, src_size: f32, dst_size: f32) -> [[f64; 3]; 2] {
+    let half = src_size * 0.5;
+    let dh = dst_size * 0.5;
+    get_affine_transform([[cx, cy], [cx, cy + half], [cx + half, cy]], [[dh, dh], [dh, dst_size], [dst_size, dh]])
+}
+
 /// The inverse of a 2x3 affine map as OpenCV's `warpAffine` computes it
 /// (same operation order), flattened `[m00, m01, m02, m10, m11, m12]`.
 fn invert_affine(t: &[[f64; 3]; 2]) -> [f64; 6] {
@@ -419,78 +476,141 @@ fn fully_outside(t: &Tap, w: i32, h: i32) -> bool {
     t.sx >= w || t.sx + 1 < 0 || t.sy >= h || t.sy + 1 < 0
 }
 
+/// OpenCV's `warpAffine` (INTER_LINEAR, constant zero border) of an 8-bit image of
+/// `channels` interleaved channels onto the 256x256 crop of the forward map `trans`, the
+/// source mirrored horizontally first when `flip` (as `generate_image_patch_cv2` does for
+/// left hands): 15-bit fixed-point weights on 1/32-pixel fractions, rounded to 8 bits, bit
+/// for bit. Returns the HWC crop.
+///
+/// # Panics
+/// If `src` is not `width · height · channels` bytes long.
+#[track_caller]
+pub fn warp_u8(src: &[u8], width: u32, height: u32, channels: usize, flip: bool, trans: &[[f64; 3]; 2]) -> Vec<u8> {
+    assert_eq!(src.len(), width as usize * height as usize * channels, "warp_u8: image size mismatch");
+    let (w, h) = (width as i32, height as i32);
+    let taps = warp_taps(&invert_affine(trans), CROP_SIZE);
+    let at = |x: i32, y: i32, c: usize| -> u8 {
+        let x = if flip { w - 1 - x } else { x };
+        src[(y as usize * w as usize + x as usize) * channels + c]
+    };
+    let inside = |x: i32, y: i32| x >= 0 && x < w && y >= 0 && y < h;
+    let mut out = vec![0u8; CROP_SIZE * CROP_SIZE * channels];
+    // 15-bit weights (1/1024 units x 32), round to nearest.
+    let half = 1i32 << (REMAP_COEF_BITS - 1);
+    for (i, t) in taps.iter().enumerate() {
+        if fully_outside(t, w, h) {
+            continue;
+        }
+        let wts = tap_weights(t).map(|v| v * 32);
+        let pts = [(t.sx, t.sy), (t.sx + 1, t.sy), (t.sx, t.sy + 1), (t.sx + 1, t.sy + 1)];
+        for c in 0..channels {
+            let mut acc = 0i32;
+            for (k, &(x, y)) in pts.iter().enumerate() {
+                if inside(x, y) {
+                    acc += wts[k] * at(x, y, c) as i32;
+                }
+            }
+            out[i * channels + c] = ((acc + half) >> REMAP_COEF_BITS).clamp(0, 255) as u8;
+        }
+    }
+    out
+}
+
+/// OpenCV's `warpAffine` (INTER_LINEAR, constant zero border) of an 8-bit image as recent
+/// OpenCV releases compute it (checked against opencv-python-headless 5.1.0): each source
+/// coordinate in float64 (`M0·x + (M1·y + M2)`) rounded to float32, its fractional part
+/// unquantised, the two bilinear passes in float32, rounded half to even and saturated. Up
+/// to OpenCV 4.10 the same call quantises coordinates to 1/32 pixel and uses 15-bit
+/// fixed-point weights ([`warp_u8`]); the two differ by a level or two on about a tenth of
+/// the pixels. Arguments as [`warp_u8`].
+///
+/// # Panics
+/// If `src` is not `width · height · channels` bytes long.
+#[track_caller]
+pub fn warp_u8_float(src: &[u8], width: u32, height: u32, channels: usize, flip: bool, trans: &[[f64; 3]; 2]) -> Vec<u8> {
+    assert_eq!(src.len(), width as usize * height as usize * channels, "warp_u8_float: image size mismatch");
+    let (w, h) = (width as i32, height as i32);
+    let m = invert_affine(trans);
+    let at = |x: i32, y: i32, c: usize| -> f32 {
+        if x < 0 || x >= w || y < 0 || y >= h {
+            return 0.0;
+        }
+        let x = if flip { w - 1 - x } else { x };
+        src[(y as usize * w as usize + x as usize) * channels + c] as f32
+    };
+    let mut out = vec![0u8; CROP_SIZE * CROP_SIZE * channels];
+    for y in 0..CROP_SIZE {
+        let (mx, my) = (y as f64 * m[1] + m[2], y as f64 * m[4] + m[5]);
+        for x in 0..CROP_SIZE {
+            let sx = (m[0] * x as f64 + mx) as f32;
+            let sy = (m[3] * x as f64 + my) as f32;
+            let (ix, iy) = (sx.floor(), sy.floor());
+            if !(ix.is_finite() && iy.is_finite()) || ix < -1.0 || ix >= w as f32 || iy < -1.0 || iy >= h as f32 {
+                continue;
+            }
+            let (fx, fy) = (sx - ix, sy - iy);
+            let (ix, iy) = (ix as i32, iy as i32);
+            let o = (y * CROP_SIZE + x) * channels;
+            for c in 0..channels {
+                let (p00, p01) = (at(ix, iy, c), at(ix + 1, iy, c));
+                let (p10, p11) = (at(ix, iy + 1, c), at(ix + 1, iy + 1, c));
+                let v0 = p00 + fx * (p01 - p00);
+                let v1 = p10 + fx * (p11 - p10);
+                let v = v0 + fy * (v1 - v0);
+
+                out[o + c] = v.round_ties_even().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    out
+}
+
 /// The HWC RGB crop in 0..255 units (integers for an unblurred image), before
 /// normalisation: the mirror, anti-alias blur and warp of the module docs.
 pub fn crop_patch(image: &RgbImage, info: &CropInfo) -> Vec<f32> {
+    let src = image.as_raw();
+    let flip = info.flipped();
+    let Some(sigma) = info.blur_sigma() else {
+        return warp_u8(src, image.width(), image.height(), 3, flip, &info.trans).into_iter().map(f32::from).collect();
+    };
     let (w, h) = (image.width() as i32, image.height() as i32);
     let taps = warp_taps(&invert_affine(&info.trans), CROP_SIZE);
     // Source sample (x, y) of the possibly mirrored image, channel c.
-    let src = image.as_raw();
-    let flip = info.flipped();
     let at = |x: i32, y: i32, c: usize| -> u8 {
         let x = if flip { w - 1 - x } else { x };
         src[(y as usize * w as usize + x as usize) * 3 + c]
     };
     let inside = |x: i32, y: i32| x >= 0 && x < w && y >= 0 && y < h;
     let mut out = vec![0f32; CROP_SIZE * CROP_SIZE * 3];
-    match info.blur_sigma() {
-        None => {
-            // 8-bit path: 15-bit weights (1/1024 units x 32), round to nearest.
-            let half = 1i32 << (REMAP_COEF_BITS - 1);
-            for (i, t) in taps.iter().enumerate() {
-                if fully_outside(t, w, h) {
-                    continue;
-                }
-                let wts = tap_weights(t).map(|v| v * 32);
-                let pts = [
-                    (t.sx, t.sy),
-                    (t.sx + 1, t.sy),
-                    (t.sx, t.sy + 1),
-                    (t.sx + 1, t.sy + 1),
-                ];
-                for c in 0..3 {
-                    let mut acc = 0i32;
-                    for (k, &(x, y)) in pts.iter().enumerate() {
-                        if inside(x, y) {
-                            acc += wts[k] * at(x, y, c) as i32;
-                        }
-                    }
-                    out[i * 3 + c] = ((acc + half) >> REMAP_COEF_BITS).clamp(0, 255) as f32;
-                }
+    // Float path: the blurred image is needed only at the pixels the
+    // taps read, which lie on the grid of the rows and columns they
+    // touch (a handful per crop pixel when downsampling). Blurring
+    // just those is identical to blurring the whole image, as the
+    // blur clamps at the image's edges, not the grid's.
+    let live = || taps.iter().filter(|t| !fully_outside(t, w, h));
+    let ys = touched(live().flat_map(|t| [t.sy, t.sy + 1]), h);
+    let xs = touched(live().flat_map(|t| [t.sx, t.sx + 1]), w);
+    if ys.is_empty() || xs.is_empty() {
+        return out;
+    }
+    let src_f64 = |x: i32, y: i32, c: usize| at(x, y, c) as f64;
+    let grid = BlurGrid::new(src_f64, w, h, ys, xs, sigma as f64);
+    let wt = |t: &Tap| tap_weights(t).map(|v| v as f32 / 1024.0).map(f64::from);
+    for (i, t) in live_indexed(&taps, w, h) {
+        let wts = wt(t);
+        let pts = [
+            (t.sx, t.sy),
+            (t.sx + 1, t.sy),
+            (t.sx, t.sy + 1),
+            (t.sx + 1, t.sy + 1),
+        ];
+        for c in 0..3 {
+            let mut acc = 0f64;
+            for (k, &(x, y)) in pts.iter().enumerate() {
+                let v = if inside(x, y) { grid.get(x, y, c) } else { 0.0 };
+                acc += v * wts[k];
             }
-        }
-        Some(sigma) => {
-            // Float path: the blurred image is needed only at the pixels the
-            // taps read, which lie on the grid of the rows and columns they
-            // touch (a handful per crop pixel when downsampling). Blurring
-            // just those is identical to blurring the whole image, as the
-            // blur clamps at the image's edges, not the grid's.
-            let live = || taps.iter().filter(|t| !fully_outside(t, w, h));
-            let ys = touched(live().flat_map(|t| [t.sy, t.sy + 1]), h);
-            let xs = touched(live().flat_map(|t| [t.sx, t.sx + 1]), w);
-            if ys.is_empty() || xs.is_empty() {
-                return out;
-            }
-            let src_f64 = |x: i32, y: i32, c: usize| at(x, y, c) as f64;
-            let grid = BlurGrid::new(src_f64, w, h, ys, xs, sigma as f64);
-            let wt = |t: &Tap| tap_weights(t).map(|v| v as f32 / 1024.0).map(f64::from);
-            for (i, t) in live_indexed(&taps, w, h) {
-                let wts = wt(t);
-                let pts = [
-                    (t.sx, t.sy),
-                    (t.sx + 1, t.sy),
-                    (t.sx, t.sy + 1),
-                    (t.sx + 1, t.sy + 1),
-                ];
-                for c in 0..3 {
-                    let mut acc = 0f64;
-                    for (k, &(x, y)) in pts.iter().enumerate() {
-                        let v = if inside(x, y) { grid.get(x, y, c) } else { 0.0 };
-                        acc += v * wts[k];
-                    }
-                    out[i * 3 + c] = acc as f32;
-                }
-            }
+            out[i * 3 + c] = acc as f32;
         }
     }
     out

@@ -4,7 +4,9 @@
 //! The official `MANO_RIGHT.pkl` / `MANO_LEFT.pkl` are Python-2 pickles (protocol 2) holding
 //! numpy arrays, a chumpy `Ch` object (`shapedirs`) and a scipy `csc_matrix` (`J_regressor`);
 //! the "cleaned" files made with smplx's tools are Python-3 pickles (protocol 4) of plain numpy
-//! arrays. Loading either with Python's `pickle` runs whatever callables the file names, so an
+//! arrays. HaMeR's training data (`<key>.data.pyd` in its webdataset tars) is a protocol-4
+//! pickle of a list of dicts of numpy arrays, with a numpy *object* array in `extra_info`.
+//! Loading any of these with Python's `pickle` runs whatever callables the file names, so an
 //! untrusted file can run arbitrary code. [`parse`] reads the same files without executing
 //! anything.
 //!
@@ -25,10 +27,10 @@
 //!
 //! | module | name | why |
 //! |---|---|---|
-//! | `numpy.core.multiarray`, `numpy._core.multiarray` (numpy 2) | `_reconstruct` | `ndarray.__reduce__` |
+//! | `numpy.core.multiarray`, `numpy._core.multiarray` (numpy 2) | `_reconstruct` | `ndarray.__reduce__`, numeric and object arrays |
 //! | `numpy` | `ndarray` | class argument of `_reconstruct` |
-//! | `numpy` | `dtype` | element type of every array |
-//! | `numpy.core.multiarray`, `numpy._core.multiarray` | `scalar` | numpy scalars (become 0-d arrays) |
+//! | `numpy` | `dtype` | element type of every array: the numeric kinds of [`ScalarKind`], and `object` (`O`, `O8`, `O4`, with any byte-order prefix) |
+//! | `numpy.core.multiarray`, `numpy._core.multiarray` | `scalar` | numpy scalars (become 0-d arrays; numeric dtypes only, numpy has no object scalars) |
 //! | `numpy.core.numeric`, `numpy._core.numeric` | `_frombuffer` | `ndarray.__reduce_ex__(5)` |
 //! | `scipy.sparse.csc`, `scipy.sparse._csc` | `csc_matrix`, `csc_array` | `J_regressor` |
 //! | `scipy.sparse.csr`, `scipy.sparse._csr` | `csr_matrix`, `csr_array` | the same data in row form (converted to CSC) |
@@ -38,6 +40,23 @@
 //! | `__builtin__`, `builtins` | `object` | base argument of `_reconstructor` |
 //! | `_codecs` | `encode` | Python 3 writes `bytes` this way in protocol 2 |
 //!
+//! # Object arrays
+//! numpy pickles an array of dtype `object` (`np.array({'reprojection_loss': 796.2},
+//! dtype=object)`, HaMeR's `extra_info['fitting_loss']`) as `_reconstruct` + `BUILD` whose state
+//! `(version, shape, dtype('O'), is_fortran, items)` carries the *list* of its elements instead
+//! of bytes. [`parse`] returns it as [`Value::ObjectArray`] ([`ObjectArray`]: the shape and the
+//! elements in C order; [`ObjectArray::item`] is numpy's `.item()` for a 0-d array). The elements
+//! are whatever the rest of the subset can be: `None`, numbers, strings, bytes, containers,
+//! numeric arrays, sparse matrices, other object arrays. They are decoded by the same machine,
+//! so a callable among them goes through the same allow-list and nothing is executed.
+//! * The list must hold exactly the product of the shape elements (checked arithmetic);
+//!   anything else is [`PickleError::BadArray`], as is a bytes payload with the object dtype or
+//!   a list payload with a numeric one. A tuple payload is refused, as numpy refuses it.
+//! * `is_fortran` changes nothing: numpy writes and reads the list in C order whatever the
+//!   array's memory layout, so the elements are kept in the order of the list.
+//! * The object dtype has no raw-bytes form: `scalar` and `_frombuffer` with it are
+//!   [`PickleError::BadCall`].
+//!
 //! # Why it is safe
 //! * Nothing is executed: globals are table entries, not functions.
 //! * Every declared length (strings, bytes, frame sizes) is checked against the bytes that
@@ -45,14 +64,16 @@
 //!   arithmetic and must equal the length of the data actually present; memo keys must exist;
 //!   sparse matrices are validated (`indptr` monotone with `cols + 1` entries, every row index
 //!   in range).
-//! * Memory is bounded: the stack, marks, memo, containers and the returned tree are charged
-//!   against a budget of [`BUDGET_PER_INPUT_BYTE`] bytes per input byte plus
-//!   [`BUDGET_BASE_BYTES`], so neither deep sharing through the memo ("billion laughs") nor long
-//!   runs of one-byte opcodes can grow memory beyond a fixed multiple of the file size. Array
-//!   payloads are shared, not copied, between the bytes object and the arrays that use it.
+//! * Memory is bounded: the stack, marks, memo, containers (object arrays' elements included)
+//!   and the returned tree are charged against a budget of [`BUDGET_PER_INPUT_BYTE`] bytes per
+//!   input byte plus [`BUDGET_BASE_BYTES`], so neither deep sharing through the memo ("billion
+//!   laughs") nor long runs of one-byte opcodes can grow memory beyond a fixed multiple of the
+//!   file size. Array payloads are shared, not copied, between the bytes object and the arrays
+//!   that use it.
 //! * Nesting is bounded: objects live in a flat arena and are referred to by index, so the
 //!   machine itself never recurses; turning the arena into a [`Value`] tree recurses at most
-//!   [`MAX_DEPTH`] levels, which also turns self-referencing containers into an error.
+//!   [`MAX_DEPTH`] levels, which also turns self-referencing containers (an object array that
+//!   holds itself included) into an error.
 //!
 //! # Fuzzing
 //! This crate depends only on `std` and `thiserror`, so that the cargo-fuzz target in
@@ -82,7 +103,7 @@
 //!
 //! # Modules
 //! * [`value`], [`ndarray`], [`sparse`]: the returned data ([`Value`], [`NdArray`] with its
-//!   [`DType`] and [`ScalarKind`], [`SparseCsc`]);
+//!   [`DType`] and [`ScalarKind`], [`ObjectArray`], [`SparseCsc`]);
 //! * [`error`]: [`PickleError`], naming the offset and opcode at fault;
 //! * [`limits`]: [`MAX_DEPTH`] and the memory budget;
 //! * `global`: the allow-list above, as roles;
@@ -106,7 +127,7 @@ pub mod value;
 
 pub use error::PickleError;
 pub use limits::{BUDGET_BASE_BYTES, BUDGET_PER_INPUT_BYTE, MAX_DEPTH};
-pub use ndarray::{DType, NdArray, ScalarKind};
+pub use ndarray::{DType, NdArray, ObjectArray, ScalarKind};
 pub use sparse::SparseCsc;
 pub use value::Value;
 

@@ -1,10 +1,12 @@
 //! numpy arrays as plain data: [`NdArray`] (shape, [`DType`] and the raw payload) and its
-//! element types, [`ScalarKind`]; conversions to `f64` / `i64` in C order.
+//! element types, [`ScalarKind`]; conversions to `f64` / `i64` in C order. Arrays of numpy's
+//! object dtype (`'O'`) hold decoded values instead of bytes: [`ObjectArray`].
 
 use std::fmt;
 use std::sync::Arc;
 
 use crate::error::PickleError;
+use crate::value::Value;
 
 /// Element type of a numpy array (the numeric subset of numpy's dtypes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -263,6 +265,29 @@ impl NdArray {
             }
         }
         out
+    }
+}
+
+/// A numpy array of dtype `object` (`'O'`): its shape and its elements, already decoded, in C
+/// order (`items.len()` is the product of `shape`, 1 for a 0-d array). The elements are any
+/// [`Value`]: dicts, numbers, strings, numeric arrays, other object arrays, ...
+///
+/// numpy pickles an object array as the list of its elements in C order whatever its memory
+/// layout, so a Fortran-ordered object array reads like any other.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectArray {
+    pub shape: Vec<usize>,
+    pub items: Vec<Value>,
+}
+
+impl ObjectArray {
+    /// The single element of a 0-d or one-element array, as numpy's `.item()`; `None` when the
+    /// array holds zero or several elements (or a caller edited `items` to that effect).
+    pub fn item(&self) -> Option<&Value> {
+        match self.items.as_slice() {
+            [only] => Some(only),
+            _ => None,
+        }
     }
 }
 

@@ -1,6 +1,6 @@
 //! The decoded pickle: [`Value`], a tree of plain data.
 
-use crate::ndarray::NdArray;
+use crate::ndarray::{NdArray, ObjectArray};
 use crate::sparse::SparseCsc;
 
 /// A decoded pickle: plain data only.
@@ -23,6 +23,8 @@ pub enum Value {
     Set(Vec<Value>),
     /// A numpy array, numpy scalar (0-d) or chumpy `Ch` (its `x`).
     Array(NdArray),
+    /// A numpy array of dtype `object` (`'O'`), its elements decoded like the rest of the tree.
+    ObjectArray(ObjectArray),
     /// A scipy `csc_matrix` / `csc_array` (or a CSR matrix, converted).
     Sparse(SparseCsc),
 }
@@ -59,6 +61,7 @@ impl Value {
             Value::Dict(_) => "dict",
             Value::Set(_) => "set",
             Value::Array(_) => "ndarray",
+            Value::ObjectArray(_) => "numpy object array",
             Value::Sparse(_) => "csc_matrix",
         }
     }

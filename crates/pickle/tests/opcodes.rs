@@ -465,9 +465,10 @@ fn declared_lengths_are_checked_before_allocating() {
         }
         other => panic!("expected a size mismatch, found {other:?}"),
     }
-    // Object arrays (dtype 'O') are refused.
+    // dtypes that are neither numeric nor object (here 'U8', fixed-width text) are refused;
+    // object arrays ('O') are tested in tests/object_arrays.rs.
     assert!(matches!(
-        parse(b"cnumpy\ndtype\n(VO8\nI00\nI01\ntR."),
+        parse(b"cnumpy\ndtype\n(VU8\nI00\nI01\ntR."),
         Err(UnsupportedDType { .. })
     ));
 }

@@ -1,7 +1,9 @@
 //! Robustness of the pickle reader on damaged model files: thousands of seeded mutations of
 //! both MANO fixture pickles (bit flips, random bytes, inserted and deleted runs, spliced
 //! chunks, length fields set to huge or off-by-one values, truncations) must each give `Ok` or
-//! `Err`, never a panic, and must never allocate more than the documented budget allows.
+//! `Err`, never a panic, and must never allocate more than the documented budget allows. The
+//! object-array fixtures (`tests/fixtures/object_arrays/`: numpy object arrays and HaMeR's
+//! `.data.pyd` pickles) get the same treatment.
 //!
 //! Peak heap use is measured with a counting global allocator, which is why this file holds a
 //! single test: tests in one binary run on parallel threads and would share the counter.
@@ -221,6 +223,10 @@ fn consume(value: &Value) {
         Value::Tuple(items) | Value::List(items) | Value::Set(items) => {
             items.iter().for_each(consume)
         }
+        Value::ObjectArray(a) => {
+            assert_eq!(a.items.len(), a.shape.iter().product::<usize>());
+            a.items.iter().for_each(consume)
+        }
         Value::Dict(pairs) => pairs.iter().for_each(|(k, v)| {
             consume(k);
             consume(v);
@@ -245,11 +251,27 @@ fn parse_measured(bytes: &[u8], label: &str) -> (bool, usize) {
 }
 
 fn fixture(name: &str) -> Vec<u8> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../tests/fixtures/mano")
-        .join(name);
+    read(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/fixtures/mano")
+            .join(name),
+    )
+}
+
+fn object_array_fixture(name: &str) -> Vec<u8> {
+    read(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/object_arrays")
+            .join(name),
+    )
+}
+
+fn read(path: PathBuf) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
 }
+
+/// Mutated pickles per object-array fixture, per mutation kind.
+const OBJECT_CASES_PER_KIND: usize = 100;
 
 #[test]
 fn mutated_and_truncated_fixture_pickles_never_panic_or_overallocate() {
@@ -327,4 +349,43 @@ fn mutated_and_truncated_fixture_pickles_never_panic_or_overallocate() {
     println!(
         "{total} mutated pickles, {parsed_ok} parsed, worst peak/input ratio {worst_ratio:.2}"
     );
+
+    // The object-array fixtures: small files, so the budget's base term dominates the bound.
+    let files = [
+        object_array_fixture("mixed_p2.pkl"),
+        object_array_fixture("mixed_p4.pkl"),
+        object_array_fixture("hamer_s0_000.data.pyd"),
+        object_array_fixture("hamer_s0_001.data.pyd"),
+    ];
+    let (mut total, mut parsed_ok) = (0, 0);
+    for (i, data) in files.iter().enumerate() {
+        let (ok, _) = parse_measured(data, "an intact object-array fixture");
+        assert!(ok, "object-array fixture {i} must parse");
+        let other = &files[(i + 1) % files.len()];
+        let fields = length_fields(data);
+        assert!(
+            fields.len() > 10,
+            "object-array fixture {i}: {} size fields",
+            fields.len()
+        );
+        for kind in 0..7 {
+            for case in 0..OBJECT_CASES_PER_KIND {
+                let bytes = mutate(&mut rng, kind, data, other, &fields);
+                let label = format!("object-array fixture {i}, mutation kind {kind}, case {case}");
+                let (ok, peak) = parse_measured(&bytes, &label);
+                assert!(
+                    peak <= bound(bytes.len()),
+                    "{label}: peak {peak} bytes for {} input bytes",
+                    bytes.len()
+                );
+                total += 1;
+                parsed_ok += usize::from(ok);
+            }
+        }
+    }
+    assert!(
+        parsed_ok > 0 && parsed_ok < total,
+        "object-array fixtures: {parsed_ok} of {total} parsed"
+    );
+    println!("{total} mutated object-array pickles, {parsed_ok} parsed");
 }

@@ -32,6 +32,10 @@ fn walk(value: &pickle::Value, depth: usize) {
                 assert_eq!(ints.len(), a.len());
             }
         }
+        pickle::Value::ObjectArray(o) => {
+            assert_eq!(o.items.len(), o.shape.iter().product::<usize>());
+            o.items.iter().for_each(|v| walk(v, depth + 1));
+        }
         pickle::Value::Sparse(m) => {
             let (rows, cols) = m.shape;
             if rows.saturating_mul(cols) <= MAX_DENSE {

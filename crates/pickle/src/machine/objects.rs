@@ -124,7 +124,7 @@ impl Machine<'_> {
             return Err(self.mismatch("object to build", target));
         };
         match &self.arena[id] {
-            Obj::Array(_) => self.build_array(id, state),
+            Obj::Array(_) | Obj::ObjectArray(_) => self.build_array(id, state),
             &Obj::DType(dtype) => self.build_dtype(id, dtype, state),
             Obj::Ch(_) => self.build_ch(id, state),
             &Obj::Sparse(class, _) => self.build_sparse(id, class, state),

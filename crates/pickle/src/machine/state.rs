@@ -34,6 +34,22 @@ pub(crate) struct ArrayObj {
     pub(crate) fortran_order: bool,
 }
 
+/// The element type of a numpy dtype object: a numeric [`DType`], or numpy's object dtype
+/// (`'O'`), whose arrays hold references to other objects instead of bytes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum ElemType {
+    Numeric(DType),
+    Object,
+}
+
+/// Object-array fields: the shape and the elements in C order (`items.len()` is the product
+/// of `shape`, validated by BUILD).
+#[derive(Debug, Clone)]
+pub(crate) struct ObjectArrayObj {
+    pub(crate) shape: Vec<usize>,
+    pub(crate) items: Vec<Item>,
+}
+
 /// A heap object in the arena.
 #[derive(Debug)]
 pub(crate) enum Obj {
@@ -46,8 +62,11 @@ pub(crate) enum Obj {
     Dict(Vec<(Item, Item)>),
     Set(Vec<Item>),
     Global(Global),
-    DType(DType),
+    DType(ElemType),
+    /// A numeric array, or the placeholder `_reconstruct` makes before BUILD.
     Array(ArrayObj),
+    /// A numpy array of dtype `object`, made by BUILD on a placeholder.
+    ObjectArray(ObjectArrayObj),
     /// A chumpy `Ch`; `x` is set by BUILD.
     Ch(Option<Item>),
     /// A scipy sparse matrix of the given class; set by BUILD.
@@ -67,6 +86,7 @@ impl Obj {
             Obj::Global(_) => "global",
             Obj::DType(_) => "numpy dtype",
             Obj::Array(_) => "ndarray",
+            Obj::ObjectArray(_) => "numpy object array",
             Obj::Ch(_) => "chumpy Ch",
             Obj::Sparse(..) => "sparse matrix",
         }
@@ -374,13 +394,27 @@ impl<'a> Machine<'a> {
         }
     }
 
-    pub(crate) fn dtype(&self, item: Item) -> Res<DType> {
+    /// The element type of a numpy dtype object, numeric or object.
+    pub(crate) fn elem_type(&self, item: Item) -> Res<ElemType> {
         match item {
             Item::Ref(id) => match self.arena[id] {
-                Obj::DType(d) => Ok(d),
+                Obj::DType(t) => Ok(t),
                 _ => Err(self.mismatch("numpy dtype", item)),
             },
             _ => Err(self.mismatch("numpy dtype", item)),
+        }
+    }
+
+    /// A numeric dtype, for the reconstructors that read raw bytes (`global`); the object
+    /// dtype has no raw-bytes form and is an error there.
+    pub(crate) fn numeric_dtype(&self, item: Item, global: Global) -> Res<DType> {
+        match self.elem_type(item)? {
+            ElemType::Numeric(dtype) => Ok(dtype),
+            ElemType::Object => Err(self.bad_call(
+                global,
+                "the object dtype 'O' has no raw-bytes form (object arrays are read only \
+                 from _reconstruct + BUILD)",
+            )),
         }
     }
 

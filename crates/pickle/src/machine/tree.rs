@@ -6,7 +6,7 @@
 use super::state::{Item, Machine, Obj, Res, VALUE};
 use crate::error::PickleError;
 use crate::limits::MAX_DEPTH;
-use crate::ndarray::NdArray;
+use crate::ndarray::{NdArray, ObjectArray};
 use crate::text::latin1;
 use crate::value::Value;
 
@@ -70,6 +70,14 @@ impl Machine<'_> {
                     dtype: a.dtype,
                     data: a.data,
                     fortran_order: a.fortran_order,
+                })
+            }
+            Obj::ObjectArray(a) => {
+                let (shape, items) = (a.shape.clone(), a.items.clone());
+                self.charge(shape.len() * 8)?;
+                Value::ObjectArray(ObjectArray {
+                    shape,
+                    items: self.values_of(items, depth)?,
                 })
             }
             Obj::Ch(Some(x)) => {
