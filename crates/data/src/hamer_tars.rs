@@ -438,6 +438,15 @@ fn rot_aa_zero(aa: [f32; 3]) -> [f32; 3] {
 /// If `mask` is not `W · H` long.
 #[track_caller]
 pub fn crop_item(key: &str, image: &RgbImage, mask: Option<&[bool]>, hand: &HandRecord) -> TarItem {
+    crop_item_sized(key, image, mask, hand, box_size(hand))
+}
+
+/// [`crop_item`] with the box side given (the evaluation files' rescale factors choose it).
+///
+/// # Panics
+/// If `mask` is not `W · H` long.
+#[track_caller]
+pub fn crop_item_sized(key: &str, image: &RgbImage, mask: Option<&[bool]>, hand: &HandRecord, size: f32) -> TarItem {
     let (w, h) = image.dimensions();
     let n = (w * h) as usize;
     let mut rgba = Vec::with_capacity(n * 4);
@@ -445,8 +454,10 @@ pub fn crop_item(key: &str, image: &RgbImage, mask: Option<&[bool]>, hand: &Hand
         rgba.extend_from_slice(p);
         rgba.push(if mask.is_none_or(|m| m[i]) { 255 } else { 0 });
     }
+    if let Some(m) = mask {
+        assert_eq!(m.len(), (w * h) as usize, "crop_item: mask size mismatch");
+    }
     let flip = hand.right == 0.0;
-    let size = box_size(hand);
     let cx = if flip { (w as f32 - hand.center[0]) - 1.0 } else { hand.center[0] };
     let trans = patch_transform_cv(cx, hand.center[1], size, CROP_SIZE as f32);
     let patch = warp_u8_float(&rgba, w, h, 4, flip, &trans);

@@ -9,7 +9,8 @@
 //! * [`synth`]: the synthetic world (domains, hand models, renders), with
 //!   [`background`] and [`occluder`] for its scenes and [`rng`] for its seeding.
 //! * [`readers`]: FreiHAND, HInt and COCO-WholeBody files into samples; [`hamer_tars`]:
-//!   HaMeR's released training shards (webdataset tars), filters and crops as the official loader.
+//!   HaMeR's released training shards (webdataset tars), filters and crops as the official loader;
+//!   [`hamer_eval`]: its evaluation npz files.
 //! * [`store`]: the on-disk dataset store (safetensors shards + an index with the
 //!   generating configuration's hash); subsets by fraction.
 //! * [`augment`]: HaMeR's training crop and augmentation; [`loader`]: deterministic batches.
@@ -34,6 +35,7 @@ pub mod augment;
 pub mod background;
 pub mod boxes;
 pub mod camera;
+pub mod hamer_eval;
 pub mod hamer_tars;
 pub mod loader;
 pub mod occluder;

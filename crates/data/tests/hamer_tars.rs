@@ -226,3 +226,53 @@ fn each_filter_does_what_low1_says() {
     (h.has_betas, h.betas[0]) = (0.0, 0.7);
     assert!(betas_for_regularisation(&mut h) && h.has_betas == 1.0 && h.betas.iter().all(|b| *b == 0.0));
 }
+
+#[test]
+fn evaluation_npz_items_at_both_rescale_factors() {
+    use data::hamer_eval::EvalFile;
+    let bytes = std::fs::read(fixture("expected.safetensors")).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let file = EvalFile::open(fixture("eval.npz"), fixture("eval_images")).unwrap();
+    assert_eq!(file.len(), 6);
+    for (rf, prefix) in [(2.0f32, "npz_rf2"), (-1.0, "npz_rf-1")] {
+        let (mut worst_img, mut worst_label, mut off_total) = (0f32, 0f32, 0usize);
+        for j in 0..file.len() {
+            let item = file.item(j, rf).unwrap();
+            let k = |name: &str| format!("{prefix}.{j}.{name}");
+            let want = tensor(&st, &k("img"));
+            let d_img = max_diff(&item.img, &want);
+            off_total += item.img.iter().zip(&want).filter(|(a, b)| (*a - *b).abs() > 1e-4).count();
+            let flat2: Vec<f32> = item.keypoints_2d.iter().flatten().copied().collect();
+            let flat3: Vec<f32> = item.keypoints_3d.iter().flatten().copied().collect();
+            let d_label = [
+                max_diff(&flat2, &tensor(&st, &k("keypoints_2d"))),
+                max_diff(&flat3, &tensor(&st, &k("keypoints_3d"))),
+                max_diff(&item.box_center, &tensor(&st, &k("box_center"))),
+                max_diff(&[item.box_size], &tensor(&st, &k("box_size"))),
+            ]
+            .into_iter()
+            .fold(0.0, f32::max);
+            assert!(d_label < 1e-5, "{prefix} entry {j}: labels off by {d_label}");
+            // PNG images: OpenCV's crop to float rounding.
+            assert!(d_img < 1e-4, "{prefix} entry {j}: crop off by {d_img}");
+            worst_img = worst_img.max(d_img);
+            worst_label = worst_label.max(d_label);
+        }
+        eprintln!("{prefix}: crops within {worst_img:.2e} ({off_total} values of {} off), labels {worst_label:.2e}", 6 * 196608);
+        assert_eq!(off_total, 0, "{prefix}: {off_total} values off");
+    }
+    // A file without `center` is refused, naming the key.
+    let dir = tempfile::tempdir().unwrap();
+    let mut zip = zip::ZipArchive::new(std::fs::File::open(fixture("eval.npz")).unwrap()).unwrap();
+    let out = dir.path().join("no_center.npz");
+    let mut writer = zip::ZipWriter::new(std::fs::File::create(&out).unwrap());
+    for i in 0..zip.len() {
+        let entry = zip.by_index(i).unwrap();
+        if entry.name() != "center.npy" {
+            writer.raw_copy_file(entry).unwrap();
+        }
+    }
+    writer.finish().unwrap();
+    let err = EvalFile::open(&out, fixture("eval_images")).unwrap_err().to_string();
+    assert!(err.contains("missing key `center`") && err.contains("no_center.npz"), "{err}");
+}
