@@ -11,6 +11,7 @@ mod datasets;
 mod detect;
 mod evaluate;
 mod forward;
+mod inspect_data;
 mod metrics;
 mod reconstruct;
 mod synth;
@@ -44,6 +45,7 @@ enum Command {
     #[command(alias = "eval")]
     Evaluate(evaluate::EvaluateArgs),
     Tflite(tflite::TfliteArgs),
+    InspectData(inspect_data::InspectDataArgs),
 }
 
 impl Cli {
@@ -59,6 +61,7 @@ impl Cli {
             Command::Train(args) => train::run(args),
             Command::Evaluate(args) => evaluate::run(args),
             Command::Tflite(args) => tflite::run(args),
+            Command::InspectData(args) => inspect_data::run(args),
         }
     }
 }
