@@ -47,6 +47,7 @@ use std::path::{Path, PathBuf};
 
 use image::RgbImage;
 use pickle::Value;
+use rayon::prelude::*;
 
 use crate::preprocess::{expand_to_aspect_ratio, patch_transform_cv, warp_u8_float, BBOX_SHAPE, CROP_SIZE, IMAGE_MEAN, IMAGE_STD};
 
@@ -752,7 +753,8 @@ fn read_shards(shards: Vec<PathBuf>, tx: &std::sync::mpsc::SyncSender<Event>) {
 
 /// Reads shards in order and yields the hands that pass the filters as [`TarItem`]s, in
 /// reading order (the official loader's order without its shard shuffle and sample shuffle
-/// buffer). Shards are read by a background thread a few samples ahead (memory bounded
+/// buffer). Shards are read by a background thread a few samples ahead and the samples
+/// decoded and cropped in parallel on rayon's pool (memory bounded by that read-ahead,
 /// whatever the shard count); samples that cannot be decoded, and shards that end early, are
 /// [`Skip`]ped with their key and kept in [`TarReader::skips`], never a crash.
 pub struct TarReader {
@@ -764,6 +766,8 @@ pub struct TarReader {
     pub skips: Vec<Skip>,
     pending: std::collections::VecDeque<TarItem>,
     done: bool,
+    error: Option<TarError>,
+    read_ahead: usize,
 }
 
 impl std::fmt::Debug for TarReader {
@@ -772,8 +776,8 @@ impl std::fmt::Debug for TarReader {
     }
 }
 
-/// Samples read ahead of the consumer.
-const READ_AHEAD: usize = 8;
+/// Samples read ahead of the consumer, per decoding thread.
+const READ_AHEAD_PER_THREAD: usize = 4;
 
 impl TarReader {
     /// A reader over the shards the patterns expand to (see [`expand_braces`]), in order.
@@ -785,31 +789,56 @@ impl TarReader {
         for p in patterns {
             shards.extend(expand_braces(p)?.into_iter().map(PathBuf::from));
         }
-        let (tx, rx) = std::sync::mpsc::sync_channel(READ_AHEAD);
+        let read_ahead = READ_AHEAD_PER_THREAD * rayon::current_num_threads().max(1);
+        let (tx, rx) = std::sync::mpsc::sync_channel(read_ahead);
         std::thread::spawn(move || read_shards(shards, &tx));
-        Ok(TarReader { rx, filters, counts: FilterCounts::default(), skips: Vec::new(), pending: Default::default(), done: false })
+        Ok(TarReader {
+            rx,
+            filters,
+            counts: FilterCounts::default(),
+            skips: Vec::new(),
+            pending: Default::default(),
+            done: false,
+            error: None,
+            read_ahead,
+        })
     }
 
-    /// The hands of one sample that pass the filters, cropped.
-    fn process(&mut self, shard: &Path, raw: RawSample) {
-        let key = raw.key.clone();
-        let sample = match decode_sample(raw) {
-            Ok(s) => s,
-            Err(reason) => {
-                self.skips.push(Skip { shard: shard.to_path_buf(), key, reason });
-                return;
-            }
+}
+
+/// What decoding one sample gives: its items, the filters' counts over its hands, or why it
+/// was skipped.
+fn process_sample(shard: &Path, raw: RawSample, filters: &FilterConfig) -> (Vec<TarItem>, FilterCounts, Option<Skip>) {
+    let key = raw.key.clone();
+    let mut counts = FilterCounts::default();
+    let sample = match decode_sample(raw) {
+        Ok(s) => s,
+        Err(reason) => return (Vec::new(), counts, Some(Skip { shard: shard.to_path_buf(), key, reason })),
+    };
+    let mut items = Vec::new();
+    for hand in sample.hands {
+        let Some(hand) = filter_hand(hand, filters, &mut counts) else {
+            continue;
         };
-        for hand in sample.hands {
-            let Some(hand) = filter_hand(hand, &self.filters, &mut self.counts) else {
-                continue;
-            };
-            let mask = match (&sample.masks, hand.detection_npz_idx) {
-                (Some((_, h, w, values)), Some(i)) => Some(&values[i * h * w..(i + 1) * h * w]),
-                _ => None,
-            };
-            self.pending.push_back(crop_item(&sample.key, &sample.image, mask, &hand));
-        }
+        let mask = match (&sample.masks, hand.detection_npz_idx) {
+            (Some((_, h, w, values)), Some(i)) => Some(&values[i * h * w..(i + 1) * h * w]),
+            _ => None,
+        };
+        items.push(crop_item(&sample.key, &sample.image, mask, &hand));
+    }
+    (items, counts, None)
+}
+
+impl FilterCounts {
+    fn add(&mut self, o: &FilterCounts) {
+        self.hands_read += o.hands_read;
+        self.keypoints_suppressed += o.keypoints_suppressed;
+        self.betas_suppressed += o.betas_suppressed;
+        self.labels_unpaired += o.labels_unpaired;
+        self.dropped_few_keypoints += o.dropped_few_keypoints;
+        self.dropped_reprojection += o.dropped_reprojection;
+        self.betas_zeroed += o.betas_zeroed;
+        self.hands_kept += o.hands_kept;
     }
 }
 
@@ -824,14 +853,40 @@ impl Iterator for TarReader {
             if self.done {
                 return None;
             }
-            match self.rx.recv() {
-                Ok(Event::Sample(shard, raw)) => self.process(&shard, raw),
-                Ok(Event::Skip(s)) => self.skips.push(s),
-                Ok(Event::Error(e)) => {
+            // Every sample the reading thread has ready (at least one) is decoded at once, in
+            // parallel on rayon's pool, and its items queued in reading order.
+            let mut batch = Vec::new();
+            let mut event = self.rx.recv().ok();
+            while let Some(e) = event.take() {
+                match e {
+                    Event::Sample(shard, raw) => batch.push((shard, raw)),
+                    Event::Skip(s) => self.skips.push(s),
+                    Event::Error(e) => {
+                        self.error = Some(e);
+                        break;
+                    }
+                }
+                if batch.len() < self.read_ahead {
+                    event = self.rx.try_recv().ok();
+                }
+            }
+            if batch.is_empty() && self.error.is_none() {
+                // The reading thread has finished (its sender is gone).
+                self.done = true;
+                continue;
+            }
+            let filters = &self.filters;
+            let results: Vec<_> = batch.into_par_iter().map(|(shard, raw)| process_sample(&shard, raw, filters)).collect();
+            for (items, counts, skip) in results {
+                self.pending.extend(items);
+                self.counts.add(&counts);
+                self.skips.extend(skip);
+            }
+            if self.pending.is_empty() {
+                if let Some(e) = self.error.take() {
                     self.done = true;
                     return Some(Err(e));
                 }
-                Err(_) => self.done = true,
             }
         }
     }
