@@ -55,3 +55,34 @@ pub fn run(args: &[String]) -> Result<()> {
             .arg(&out),
     )
 }
+
+const VITPOSE_USAGE: &str = "usage: cargo xtask convert-vitpose --pth vitpose_backbone.pth --out vitpose_backbone.safetensors";
+
+/// `cargo xtask convert-vitpose`: HaMeR's `vitpose_backbone.pth` (the ViTPose-H backbone its
+/// training starts from) to a safetensors file with HaMeR's `backbone.*` names, for a
+/// training config's `backbone_init` (by `xtask/scripts/convert_vitpose.py` in the venv).
+pub fn run_vitpose(args: &[String]) -> Result<()> {
+    let (mut pth, mut out) = (None, None);
+    let mut it = args.iter();
+    while let Some(flag) = it.next() {
+        let slot = match flag.as_str() {
+            "--pth" => &mut pth,
+            "--out" => &mut out,
+            "-h" | "--help" => {
+                println!("{VITPOSE_USAGE}");
+                return Ok(());
+            }
+            other => bail!("unknown argument `{other}`\n{VITPOSE_USAGE}"),
+        };
+        *slot = Some(PathBuf::from(it.next().with_context(|| format!("{flag} needs a value\n{VITPOSE_USAGE}"))?));
+    }
+    let (Some(pth), Some(out)) = (pth, out) else {
+        bail!("--pth and --out are required\n{VITPOSE_USAGE}");
+    };
+    if !pth.is_file() {
+        bail!("checkpoint {} does not exist", pth.display());
+    }
+    let (venv, _) = setup::torch(setup::Mode::IfNeeded)?;
+    let script = project_root().join("xtask/scripts/convert_vitpose.py");
+    run_echo(Command::new(venv.join("bin").join("python")).arg(script).arg("--pth").arg(&pth).arg("--out").arg(&out))
+}

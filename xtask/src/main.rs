@@ -10,6 +10,8 @@
 //! - `test`: `setup` when needed, then the whole workspace's tests.
 //! - `ablate`: the paper's data/model ablation grid (`setup` when needed).
 //! - `bench-detect` (`bench_detect.rs`): the hand detector against the `mediapipe` package.
+//! - `convert-vitpose` (`convert.rs`): HaMeR's ViTPose-H starting backbone to a
+//!   `backbone_init` file.
 //! - `convert-checkpoint` (`convert.rs`): an official HaMeR release to this workspace's
 //!   checkpoint format.
 //!
@@ -46,6 +48,7 @@ tasks:
   bench-detect [--runs N] [--images DIR]
                     time hand detection + landmark fit against the mediapipe Python package
   convert-checkpoint --ckpt hamer.ckpt --config model_config.yaml --out DIR
+  convert-vitpose --pth vitpose_backbone.pth --out vitpose_backbone.safetensors
                     official HaMeR release -> safetensors checkpoint + config.json
 ";
 
@@ -69,6 +72,7 @@ fn run() -> Result<()> {
         Some("ablate") => ablate::run(&rest),
         Some("bench-detect") => bench_detect::run(&rest),
         Some("convert-checkpoint") => convert::run(&rest),
+        Some("convert-vitpose") => convert::run_vitpose(&rest),
         Some("-h" | "--help" | "help") | None => {
             print!("{USAGE}");
             Ok(())

@@ -46,12 +46,24 @@ pub(super) fn is_backbone(name: &str) -> bool {
     name.starts_with("backbone.")
 }
 
-/// Copies the `backbone.*` tensors of `init` into `model`; every backbone variable must
-/// be there with its shape.
-fn load_backbone(model: &Hamer, init: &BackboneInit) -> Result<()> {
+/// Copies the `backbone.*` tensors of `init` into `model`, strictly as PyTorch's
+/// `load_state_dict` (how HaMeR loads ViTPose): every backbone variable must be in the file
+/// with its shape, and every `backbone.*` tensor of the file must be a backbone variable
+/// (other keys, such as a keypoint run's head, are not the backbone's and are ignored).
+///
+/// # Errors
+/// [`TrainError::Checkpoint`] naming the first missing, misshapen or unexpected tensor;
+/// [`TrainError::Io`] / [`TrainError::UnknownShipped`] as [`BackboneInit::bytes`].
+pub fn load_backbone(model: &Hamer, init: &BackboneInit) -> Result<()> {
     let err = |message: String| TrainError::Checkpoint { path: PathBuf::from(init.to_string()), message: format!("backbone_init: {message}") };
     let bytes = init.bytes()?;
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
+    let variables = model.var_store().variables();
+    let mut unexpected: Vec<String> = st.names().into_iter().filter(|n| is_backbone(n) && !variables.contains_key(*n)).map(|n| n.to_string()).collect();
+    if !unexpected.is_empty() {
+        unexpected.sort();
+        return Err(err(format!("{} tensors are not variables of the model's backbone, e.g. {}", unexpected.len(), unexpected[0])));
+    }
     tch::no_grad(|| copy_variables(model, is_backbone, |name| read_tensor(&st, name).map_err(err), err))
 }
 

@@ -68,6 +68,7 @@
 
 pub mod config;
 mod init;
+pub use init::load_backbone;
 pub mod keypoint_head;
 mod optim;
 pub mod presets;
