@@ -65,6 +65,14 @@ pub enum TarError {
         /// What is wrong.
         reason: String,
     },
+    /// A shard cannot be written.
+    #[error("cannot write shard {path}: {reason}")]
+    Write {
+        /// The shard.
+        path: PathBuf,
+        /// What failed.
+        reason: String,
+    },
     /// A shard cannot be opened.
     #[error("cannot open shard {path}: {source}")]
     Open {
@@ -890,4 +898,109 @@ impl Iterator for TarReader {
             }
         }
     }
+}
+
+/// The `data.pyd` dict of one hand, as the released shards hold it (float32 arrays, 0-d
+/// float64 flags, `extra_info` with the fit's loss in a 0-d object array when known).
+fn hand_value(h: &HandRecord) -> Value {
+    use pickle::{NdArray, ObjectArray};
+    let s = |k: &str| Value::Str(k.to_string());
+    let f32s = |shape: &[usize], v: &[f32]| Value::Array(NdArray::from_f32(shape, v));
+    let flag = |x: f64| Value::Array(NdArray::from_f64(&[], &[x]));
+    let mut extra = Vec::new();
+    if let Some(loss) = h.reprojection_loss {
+        let losses = Value::Dict(vec![(s("reprojection_loss"), Value::Float(loss))]);
+        extra.push((s("fitting_loss"), Value::ObjectArray(ObjectArray { shape: vec![], items: vec![losses] })));
+    }
+    if let Some(i) = h.detection_npz_idx {
+        extra.push((s("detection_npz_idx"), Value::Int(i as i64)));
+    }
+    Value::Dict(vec![
+        (s("keypoints_2d"), f32s(&[NUM_KEYPOINTS, 3], &h.keypoints_2d.concat())),
+        (s("keypoints_3d"), f32s(&[NUM_KEYPOINTS, 4], &h.keypoints_3d.concat())),
+        (s("center"), f32s(&[2], &h.center)),
+        (s("scale"), f32s(&[2], &h.scale)),
+        (s("hand_pose"), f32s(&[48], &h.hand_pose)),
+        (s("betas"), f32s(&[10], &h.betas)),
+        (s("right"), flag(h.right)),
+        (s("has_hand_pose"), flag(h.has_hand_pose)),
+        (s("has_betas"), flag(h.has_betas)),
+        (s("extra_info"), Value::Dict(extra)),
+    ])
+}
+
+/// The `data.pyd` bytes of a sample's hands: a protocol-4 pickle of a list of hand dicts
+/// that Python and numpy load as the released files.
+pub fn hands_pickle(hands: &[HandRecord]) -> Vec<u8> {
+    pickle::to_bytes(&Value::List(hands.iter().map(hand_value).collect())).expect("hand dicts hold no sparse matrices")
+}
+
+/// The record of a labelled sample, as HaMeR's shards store a hand: keypoint confidences
+/// from the labels' validity, 3D keypoints (confidence 1) when known, the box as centre and
+/// `size / 200`, the MANO parameters (global orientation first, the hand's own side) with
+/// their flags, and no fitting loss.
+pub fn record_from_labels(l: &crate::sample::HandLabels) -> HandRecord {
+    let mut keypoints_2d = [[0f32; 3]; NUM_KEYPOINTS];
+    for (k, p) in keypoints_2d.iter_mut().enumerate() {
+        *p = [l.keypoints_2d[k][0], l.keypoints_2d[k][1], if l.valid[k] { 1.0 } else { 0.0 }];
+    }
+    let mut keypoints_3d = [[0f32; 4]; NUM_KEYPOINTS];
+    if let Some(k3) = &l.keypoints_3d {
+        for (k, p) in keypoints_3d.iter_mut().enumerate() {
+            *p = [k3[k][0], k3[k][1], k3[k][2], 1.0];
+        }
+    }
+    let [x0, y0, x1, y1] = l.bbox;
+    let (mut hand_pose, mut betas, mut has) = ([0f32; 48], [0f32; 10], 0.0);
+    if let Some(m) = &l.mano {
+        hand_pose[..3].copy_from_slice(&m.global_orient);
+        for (d, s) in hand_pose[3..].iter_mut().zip(&m.hand_pose) {
+            *d = *s;
+        }
+        for (d, s) in betas.iter_mut().zip(&m.betas) {
+            *d = *s;
+        }
+        has = 1.0;
+    }
+    HandRecord {
+        keypoints_2d,
+        keypoints_3d,
+        center: [(x0 + x1) / 2.0, (y0 + y1) / 2.0],
+        scale: [(x1 - x0) / 200.0, (y1 - y0) / 200.0],
+        hand_pose,
+        betas,
+        right: if l.right { 1.0 } else { 0.0 },
+        has_hand_pose: has,
+        has_betas: has,
+        reprojection_loss: None,
+        detection_npz_idx: None,
+    }
+}
+
+/// Writes one shard in the released layout: for each `(key, image, hands)` the members
+/// `<key>.png` and `<key>.data.pyd`, through a temporary file and a rename.
+///
+/// # Errors
+/// [`TarError::Write`] when the image cannot be encoded or the file written.
+pub fn write_shard(path: &Path, samples: &[(String, RgbImage, Vec<HandRecord>)]) -> Result<(), TarError> {
+    let fail = |reason: String| TarError::Write { path: path.to_path_buf(), reason };
+    let mut builder = tar::Builder::new(Vec::new());
+    let mut append = |name: String, bytes: &[u8]| -> Result<(), TarError> {
+        let mut header = tar::Header::new_ustar();
+        header.set_size(bytes.len() as u64);
+        header.set_mode(0o644);
+        header.set_cksum();
+        builder.append_data(&mut header, &name, bytes).map_err(|e| fail(format!("{name}: {e}")))
+    };
+    for (key, image, hands) in samples {
+        if key.contains('.') || key.contains('/') {
+            return Err(fail(format!("sample key {key:?} may not contain '.' or '/'")));
+        }
+        let mut png = Vec::new();
+        image.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| fail(format!("{key}.png: {e}")))?;
+        append(format!("{key}.png"), &png)?;
+        append(format!("{key}.data.pyd"), &hands_pickle(hands))?;
+    }
+    let bytes = builder.into_inner().map_err(|e| fail(e.to_string()))?;
+    outfile::write(path, &bytes).map_err(|e| fail(e.to_string()))
 }

@@ -276,3 +276,73 @@ fn evaluation_npz_items_at_both_rescale_factors() {
     let err = EvalFile::open(&out, fixture("eval_images")).unwrap_err().to_string();
     assert!(err.contains("missing key `center`") && err.contains("no_center.npz"), "{err}");
 }
+
+#[test]
+fn synthetic_samples_write_as_shards_that_python_and_the_reader_load() {
+    use data::hamer_tars::{parse_hands, record_from_labels, write_shard};
+    use data::synth::{HandModels, SynthConfig, World};
+    let dir = tempfile::tempdir().unwrap();
+    let world = World::new(SynthConfig::training(7, 6, 96), HandModels::builtin().unwrap()).unwrap();
+    let samples: Vec<_> = world.generate(0..6).unwrap().into_iter().enumerate().map(|(i, s)| (format!("synth_{i:04}"), s.image, vec![record_from_labels(&s.labels)])).collect();
+    let shard = dir.path().join("000000.tar");
+    write_shard(&shard, &samples).unwrap();
+
+    // The pickles are the released files' structure, for Python and numpy.
+    let python = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    assert!(python.exists(), "{} is missing: run `cargo xtask setup`", python.display());
+    let code = format!(
+        r#"
+import io, json, pickle, struct, tarfile, numpy as np
+out = []
+with tarfile.open({shard:?}) as t:
+    for m in t.getmembers():
+        data = t.extractfile(m).read()
+        if m.name.endswith('.data.pyd'):
+            hands = pickle.loads(data)
+            h = hands[0]
+            out.append({{'name': m.name, 'hands': len(hands), 'kp2': [str(h['keypoints_2d'].dtype), list(h['keypoints_2d'].shape)],
+                         'kp3': list(h['keypoints_3d'].shape), 'pose': list(h['hand_pose'].shape), 'right': [str(h['right'].dtype), h['right'].ndim, float(h['right'])],
+                         'has_betas': float(h['has_betas']), 'center': h['center'].tolist()}})
+        else:
+            assert data[:8] == b'\x89PNG\r\n\x1a\n', m.name
+            out.append({{'name': m.name, 'size': list(struct.unpack('>II', data[16:24]))}})
+print(json.dumps(out))
+"#,
+        shard = shard.to_str().unwrap()
+    );
+    let r = std::process::Command::new(&python).arg("-c").arg(code).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let listing: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let listing = listing.as_array().unwrap();
+    assert_eq!(listing.len(), 12);
+    for (i, (key, image, hands)) in samples.iter().enumerate() {
+        assert_eq!(listing[2 * i]["name"], format!("{key}.png"));
+        assert_eq!(listing[2 * i]["size"], serde_json::json!([image.width(), image.height()]));
+        let h = &listing[2 * i + 1];
+        assert_eq!((h["hands"].as_u64(), &h["kp2"], &h["kp3"], &h["pose"]), (Some(1), &serde_json::json!(["float32", [21, 3]]), &serde_json::json!([21, 4]), &serde_json::json!([48])));
+        assert_eq!(h["right"], serde_json::json!(["float64", 0, hands[0].right]));
+        assert_eq!(h["center"], serde_json::json!([hands[0].center[0], hands[0].center[1]]));
+    }
+
+    // Our reader reads them back: the records exactly, and as items through the filters.
+    let mut archive = tar::Archive::new(std::fs::File::open(&shard).unwrap());
+    let mut records = Vec::new();
+    for e in archive.entries().unwrap() {
+        let mut e = e.unwrap();
+        if e.path().unwrap().to_string_lossy().ends_with(".data.pyd") {
+            let mut bytes = Vec::new();
+            std::io::Read::read_to_end(&mut e, &mut bytes).unwrap();
+            records.push(parse_hands(&bytes).unwrap().remove(0));
+        }
+    }
+    assert_eq!(records, samples.iter().map(|s| s.2[0].clone()).collect::<Vec<_>>());
+    let mut reader = TarReader::new(&[shard.display().to_string()], FilterConfig::low1()).unwrap();
+    let items: Vec<TarItem> = reader.by_ref().collect::<Result<_, _>>().unwrap();
+    assert!(reader.skips.is_empty(), "{:?}", reader.skips);
+    assert_eq!(reader.counts.hands_read, 6);
+    assert_eq!(items.len() as u64, reader.counts.hands_kept);
+    for item in &items {
+        let i: usize = item.key.trim_start_matches("synth_").parse().unwrap();
+        assert_eq!(item.box_center, samples[i].2[0].center);
+    }
+}

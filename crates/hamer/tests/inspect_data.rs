@@ -85,3 +85,30 @@ fn inspect_data_writes_the_official_items() {
         assert!(!bad.exists(), "{all:?} wrote a file");
     }
 }
+
+#[test]
+fn synth_writes_shards_that_inspect_data_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let shards = dir.path().join("tars");
+    let r = hamer(&["synth", "--domain", "studio", "--count", "7", "--image-size", "64", "--format", "hamer-tars", "--shard-size", "3", "--out", s(&shards)]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let names: Vec<String> = {
+        let mut n: Vec<String> = std::fs::read_dir(&shards).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        n.sort();
+        n
+    };
+    assert_eq!(names, ["000000.tar", "000001.tar", "000002.tar"]);
+    let out = dir.path().join("synth.safetensors");
+    let spec = format!("hamer-tars:{}/{{000000..000002}}.tar", shards.display());
+    let r = hamer(&["inspect-data", "--dataset", &spec, "--out", s(&out)]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("7 hands read, 7 kept"));
+    let bytes = std::fs::read(&out).unwrap();
+    let got = SafeTensors::deserialize(&bytes).unwrap();
+    // Studio samples carry MANO labels: every hand is marked as having them.
+    for i in 0..7 {
+        assert_eq!(floats(&got, &format!("{i}.has_mano.hand_pose")), [1.0]);
+    }
+    let r = hamer(&["synth", "--domain", "studio", "--count", "2", "--format", "hamer-tars", "--shard-size", "0", "--out", s(&dir.path().join("x"))]);
+    assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("--shard-size"));
+}

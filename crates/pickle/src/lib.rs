@@ -112,7 +112,9 @@
 //!   tree conversion;
 //! * `reconstruct`: what `REDUCE`, `NEWOBJ` and `BUILD` build for numpy, scipy, chumpy and the
 //!   builtins, one file each;
-//! * `opcode`, `text`: the opcode names, and the latin-1 / protocol-0 text codecs.
+//! * `opcode`, `text`: the opcode names, and the latin-1 / protocol-0 text codecs;
+//! * [`write`]: the other direction, [`to_bytes`] (a value tree as a protocol-4 pickle that
+//!   Python and numpy load), for writing data in the formats that ship as pickles.
 
 pub mod error;
 mod global;
@@ -124,12 +126,14 @@ mod reconstruct;
 pub mod sparse;
 mod text;
 pub mod value;
+pub mod write;
 
 pub use error::PickleError;
 pub use limits::{BUDGET_BASE_BYTES, BUDGET_PER_INPUT_BYTE, MAX_DEPTH};
 pub use ndarray::{DType, NdArray, ObjectArray, ScalarKind};
 pub use sparse::SparseCsc;
 pub use value::Value;
+pub use write::{to_bytes, WriteError};
 
 /// Decodes one pickle (Python's `pickle.loads(data, encoding='latin1')`) into plain data,
 /// executing nothing. See the crate docs for the accepted subset and the limits.

@@ -139,6 +139,34 @@ impl PartialEq for NdArray {
 }
 
 impl NdArray {
+    /// A C-order little-endian float32 array of `shape` holding `values`.
+    ///
+    /// # Panics
+    /// If `values.len()` is not the product of `shape`.
+    #[track_caller]
+    pub fn from_f32(shape: &[usize], values: &[f32]) -> NdArray {
+        assert_eq!(values.len(), shape.iter().product::<usize>(), "NdArray::from_f32: shape and values disagree");
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        NdArray { shape: shape.to_vec(), dtype: DType { kind: ScalarKind::F32, big_endian: false }, data: Arc::from(bytes), fortran_order: false }
+    }
+
+    /// A C-order little-endian float64 array of `shape` holding `values` (`&[x]` with an
+    /// empty shape is a 0-d array, as numpy's scalars and the `right` flags of HaMeR's data).
+    ///
+    /// # Panics
+    /// If `values.len()` is not the product of `shape`.
+    #[track_caller]
+    pub fn from_f64(shape: &[usize], values: &[f64]) -> NdArray {
+        assert_eq!(values.len(), shape.iter().product::<usize>(), "NdArray::from_f64: shape and values disagree");
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        NdArray { shape: shape.to_vec(), dtype: DType { kind: ScalarKind::F64, big_endian: false }, data: Arc::from(bytes), fortran_order: false }
+    }
+
+    /// The raw payload in C order, little-endian (what a pickle of the array stores).
+    pub fn c_order_le_bytes(&self) -> Vec<u8> {
+        self.canonical_bytes()
+    }
+
     /// Number of elements (1 for a 0-d array).
     pub fn len(&self) -> usize {
         self.data.len() / self.dtype.itemsize()

@@ -54,7 +54,7 @@ impl DomainArg {
 /// vertices, MANO parameters and intrinsics; the other domains 2D labels only.
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Examples:\n  hamer synth --domain studio --count 200 --seed 1 --image-size 128 --out data/studio_test\n  hamer synth --domain training --count 4000 --seed 0 --image-size 128 --spp 1 --out data/train"
+    after_help = "Examples:\n  hamer synth --domain studio --count 200 --seed 1 --image-size 128 --out data/studio_test\n  hamer synth --domain training --count 4000 --seed 0 --image-size 128 --spp 1 --out data/train\n  hamer synth --domain studio --count 2000 --format hamer-tars --shard-size 500 --out data/studio-tars"
 )]
 pub struct SynthArgs {
     /// Domain (or the training mixture).
@@ -75,6 +75,24 @@ pub struct SynthArgs {
     /// Dataset folder.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// `store` (this project's dataset store) or `hamer-tars` (HaMeR's webdataset shards,
+    /// `OUT/000000.tar` ...: `<key>.png` + `<key>.data.pyd` per sample, readable by HaMeR's own
+    /// loader and by `hamer-tars:` datasets).
+    #[arg(long, value_enum, default_value = "store")]
+    format: FormatArg,
+    /// Samples per shard (`hamer-tars`).
+    #[arg(long, default_value_t = 1000)]
+    shard_size: usize,
+}
+
+/// The output format of `hamer synth`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[value(rename_all = "kebab-case")]
+pub enum FormatArg {
+    /// The dataset store (`dataset.json` + safetensors shards).
+    Store,
+    /// HaMeR's training-data layout (webdataset tars).
+    HamerTars,
 }
 
 /// Runs `hamer synth`.
@@ -86,6 +104,9 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     cfg.spp = args.spp;
     cfg.validate()
         .context("checking the synthetic configuration")?;
+    if args.format == FormatArg::HamerTars {
+        return write_tars(&args, cfg);
+    }
     let hash = store::config_hash(&cfg)?;
     let made = store::generate_or_reuse(&args.out, &cfg, HandModels::builtin()?)
         .with_context(|| format!("generating the dataset in {}", args.out.display()))?;
@@ -106,5 +127,36 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
             &hash[..12]
         );
     }
+    Ok(())
+}
+
+/// `--format hamer-tars`: the samples as HaMeR's shards, shard by shard (each written whole
+/// through a temporary file), keys `synth_<index>`.
+fn write_tars(args: &SynthArgs, cfg: SynthConfig) -> anyhow::Result<()> {
+    if args.shard_size == 0 {
+        bail!("--shard-size must be at least 1");
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let world = data::synth::World::new(cfg, HandModels::builtin()?)?;
+    let started = std::time::Instant::now();
+    let shards = args.count.div_ceil(args.shard_size);
+    for shard in 0..shards {
+        let range = shard * args.shard_size..((shard + 1) * args.shard_size).min(args.count);
+        let samples: Vec<_> = world
+            .generate(range.clone())?
+            .into_iter()
+            .zip(range)
+            .map(|(s, i)| (format!("synth_{i:08}"), s.image, vec![data::hamer_tars::record_from_labels(&s.labels)]))
+            .collect();
+        data::hamer_tars::write_shard(&args.out.join(format!("{shard:06}.tar")), &samples)?;
+    }
+    println!(
+        "wrote {} samples as {shards} shards in {} ({:.1} s); read them with --dataset 'hamer-tars:{}/{{000000..{:06}}}.tar'",
+        args.count,
+        args.out.display(),
+        started.elapsed().as_secs_f64(),
+        args.out.display(),
+        shards - 1
+    );
     Ok(())
 }
