@@ -529,40 +529,101 @@ pub fn warp_u8(src: &[u8], width: u32, height: u32, channels: usize, flip: bool,
 #[track_caller]
 pub fn warp_u8_float(src: &[u8], width: u32, height: u32, channels: usize, flip: bool, trans: &[[f64; 3]; 2]) -> Vec<u8> {
     assert_eq!(src.len(), width as usize * height as usize * channels, "warp_u8_float: image size mismatch");
+    match channels {
+        1 => warp_float_n::<1>(src, width, height, flip, trans),
+        3 => warp_float_n::<3>(src, width, height, flip, trans),
+        4 => warp_float_n::<4>(src, width, height, flip, trans),
+        _ => warp_float_any(src, width, height, channels, flip, trans),
+    }
+}
+
+/// [`warp_u8_float`] for `C` channels known at compile time.
+fn warp_float_n<const C: usize>(src: &[u8], width: u32, height: u32, flip: bool, trans: &[[f64; 3]; 2]) -> Vec<u8> {
     let (w, h) = (width as i32, height as i32);
     let m = invert_affine(trans);
-    let at = |x: i32, y: i32, c: usize| -> f32 {
-        if x < 0 || x >= w || y < 0 || y >= h {
-            return 0.0;
-        }
-        let x = if flip { w - 1 - x } else { x };
-        src[(y as usize * w as usize + x as usize) * channels + c] as f32
-    };
-    let mut out = vec![0u8; CROP_SIZE * CROP_SIZE * channels];
+    let stride = width as usize * C;
+    let mut out = vec![0u8; CROP_SIZE * CROP_SIZE * C];
     for y in 0..CROP_SIZE {
         let (mx, my) = (y as f64 * m[1] + m[2], y as f64 * m[4] + m[5]);
         for x in 0..CROP_SIZE {
             let sx = (m[0] * x as f64 + mx) as f32;
             let sy = (m[3] * x as f64 + my) as f32;
-            let (ix, iy) = (sx.floor(), sy.floor());
-            if !(ix.is_finite() && iy.is_finite()) || ix < -1.0 || ix >= w as f32 || iy < -1.0 || iy >= h as f32 {
+            // floor(s) < -1 exactly when s < -1, and floor(s) >= w when s >= w; NaN fails both.
+            if !(sx >= -1.0 && sx < w as f32 && sy >= -1.0 && sy < h as f32) {
                 continue;
             }
-            let (fx, fy) = (sx - ix, sy - iy);
-            let (ix, iy) = (ix as i32, iy as i32);
-            let o = (y * CROP_SIZE + x) * channels;
-            for c in 0..channels {
-                let (p00, p01) = (at(ix, iy, c), at(ix + 1, iy, c));
-                let (p10, p11) = (at(ix, iy + 1, c), at(ix + 1, iy + 1, c));
-                let v0 = p00 + fx * (p01 - p00);
-                let v1 = p10 + fx * (p11 - p10);
-                let v = v0 + fy * (v1 - v0);
-
-                out[o + c] = v.round_ties_even().clamp(0.0, 255.0) as u8;
+            let (ix, iy) = (floor_i32(sx), floor_i32(sy));
+            let (fx, fy) = (sx - ix as f32, sy - iy as f32);
+            let o = (y * CROP_SIZE + x) * C;
+            let mut p = [[0f32; C]; 4];
+            if ix >= 0 && ix + 1 < w && iy >= 0 && iy + 1 < h {
+                // All four neighbours inside: two adjacent pixels of two rows (mirrored: the
+                // right neighbour sits one pixel to the left in memory).
+                let (left, right) = if flip { ((w - 1 - ix) as usize - 1, (w - 1 - ix) as usize) } else { (ix as usize, ix as usize + 1) };
+                let (x0, x1) = if flip { (right, left) } else { (left, right) };
+                let r0 = iy as usize * stride;
+                for c in 0..C {
+                    p[0][c] = src[r0 + x0 * C + c] as f32;
+                    p[1][c] = src[r0 + x1 * C + c] as f32;
+                    p[2][c] = src[r0 + stride + x0 * C + c] as f32;
+                    p[3][c] = src[r0 + stride + x1 * C + c] as f32;
+                }
+            } else {
+                for (k, (dx, dy)) in [(0, 0), (1, 0), (0, 1), (1, 1)].into_iter().enumerate() {
+                    let (xx, yy) = (ix + dx, iy + dy);
+                    if xx >= 0 && xx < w && yy >= 0 && yy < h {
+                        let xs = if flip { w - 1 - xx } else { xx } as usize;
+                        for c in 0..C {
+                            p[k][c] = src[yy as usize * stride + xs * C + c] as f32;
+                        }
+                    }
+                }
+            }
+            for c in 0..C {
+                let v0 = p[0][c] + fx * (p[1][c] - p[0][c]);
+                let v1 = p[2][c] + fx * (p[3][c] - p[2][c]);
+                out[o + c] = round_u8(v0 + fy * (v1 - v0));
             }
         }
     }
     out
+}
+
+/// [`warp_u8_float`] for any channel count (the slow general case).
+fn warp_float_any(src: &[u8], width: u32, height: u32, channels: usize, flip: bool, trans: &[[f64; 3]; 2]) -> Vec<u8> {
+    let mut out = vec![0u8; CROP_SIZE * CROP_SIZE * channels];
+    let mut plane = vec![0u8; width as usize * height as usize];
+    for c in 0..channels {
+        for (d, s) in plane.iter_mut().zip(src.iter().skip(c).step_by(channels)) {
+            *d = *s;
+        }
+        for (i, v) in warp_float_n::<1>(&plane, width, height, flip, trans).into_iter().enumerate() {
+            out[i * channels + c] = v;
+        }
+    }
+    out
+}
+
+/// `floor` of a float in `[-1, 2^31)` as an integer, without the libm call `f32::floor`
+/// compiles to on baseline x86-64 (no SSE4.1 rounding instructions).
+#[inline]
+fn floor_i32(v: f32) -> i32 {
+    let t = v as i32;
+    if (t as f32) > v {
+        t - 1
+    } else {
+        t
+    }
+}
+
+/// `saturate_cast<uchar>` of a float: round half to even, clamp to 0..=255. Adding and
+/// subtracting 2^23 rounds a float in [0, 2^23) to an integer in the current (nearest-even)
+/// mode, without the libm call `round_ties_even` compiles to on baseline x86-64.
+#[inline]
+fn round_u8(v: f32) -> u8 {
+    const MAGIC: f32 = 8_388_608.0;
+    let v = v.clamp(0.0, 255.0);
+    ((v + MAGIC) - MAGIC) as u8
 }
 
 /// The HWC RGB crop in 0..255 units (integers for an unblurred image), before
@@ -803,4 +864,29 @@ pub fn preprocess_hands(
         .iter()
         .map(|h| preprocess_hand(image, h, rescale_factor))
         .collect()
+}
+
+#[cfg(test)]
+mod warp_tests {
+    use super::*;
+
+    /// The interleaved warps equal warping each channel on its own, mirrored or not, with
+    /// the box partly outside the image (border taps) and inside it.
+    #[test]
+    fn float_warp_channels_are_independent() {
+        let (w, h) = (37u32, 23u32);
+        for ch in [1usize, 2, 3, 4, 5] {
+            let src: Vec<u8> = (0..w as usize * h as usize * ch).map(|i| ((i * 7919) % 251) as u8).collect();
+            for (flip, trans) in [(false, patch_transform_cv(18.3, 11.7, 30.0, 256.0)), (true, patch_transform_cv(2.0, 20.5, 41.0, 256.0))] {
+                let all = warp_u8_float(&src, w, h, ch, flip, &trans);
+                for c in 0..ch {
+                    let plane: Vec<u8> = src.iter().skip(c).step_by(ch).copied().collect();
+                    let one = warp_u8_float(&plane, w, h, 1, flip, &trans);
+                    let got: Vec<u8> = all.iter().skip(c).step_by(ch).copied().collect();
+                    assert_eq!(got, one, "{ch} channels, channel {c}, flip {flip}");
+                }
+                assert!(all.iter().any(|&v| v != 0) && all.contains(&0), "the crop has image and border");
+            }
+        }
+    }
 }
