@@ -547,9 +547,9 @@ pub fn split_key(path: &str) -> Option<(&str, &str)> {
 
 /// The members of one sample.
 #[derive(Debug, Default)]
-struct RawSample {
-    key: String,
-    members: BTreeMap<String, Vec<u8>>,
+pub(crate) struct RawSample {
+    pub(crate) key: String,
+    pub(crate) members: BTreeMap<String, Vec<u8>>,
 }
 
 /// Expands shell-style brace patterns as webdataset's `braceexpand` does:
@@ -652,7 +652,7 @@ fn decode_sample(raw: RawSample) -> Result<Sample, String> {
 }
 
 /// `masks` of a `detection.npz`: `(count, H, W, values)`.
-fn read_masks(bytes: &[u8]) -> Result<(usize, usize, usize, Vec<bool>), String> {
+pub(crate) fn read_masks(bytes: &[u8]) -> Result<(usize, usize, usize, Vec<bool>), String> {
     let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| format!("not a zip archive: {e}"))?;
     let mut entry = zip.by_name("masks.npy").map_err(|_| "no `masks` array".to_string())?;
     let cap = (bytes.len() as u64).saturating_mul(1032).min(entry.size());
@@ -675,15 +675,17 @@ fn read_masks(bytes: &[u8]) -> Result<(usize, usize, usize, Vec<bool>), String> 
 }
 
 /// What the shard-reading thread sends.
-enum Event {
+pub(crate) enum Event {
     Sample(PathBuf, RawSample),
     Skip(Skip),
     Error(TarError),
+    /// A pass over the shards ended (sent by the mixture's readers, which read forever).
+    EpochEnd,
 }
 
 /// Reads every shard in order on the calling thread, sending samples as they complete.
 /// Returns early when the receiver is gone.
-fn read_shards(shards: Vec<PathBuf>, tx: &std::sync::mpsc::SyncSender<Event>) {
+pub(crate) fn read_shards(shards: Vec<PathBuf>, tx: &std::sync::mpsc::SyncSender<Event>) {
     for path in shards {
         let file = match std::fs::File::open(&path) {
             Ok(f) => f,
@@ -869,6 +871,7 @@ impl Iterator for TarReader {
                 match e {
                     Event::Sample(shard, raw) => batch.push((shard, raw)),
                     Event::Skip(s) => self.skips.push(s),
+                    Event::EpochEnd => {}
                     Event::Error(e) => {
                         self.error = Some(e);
                         break;

@@ -10,7 +10,8 @@
 //!   [`background`] and [`occluder`] for its scenes and [`rng`] for its seeding.
 //! * [`readers`]: FreiHAND, HInt and COCO-WholeBody files into samples; [`hamer_tars`]:
 //!   HaMeR's released training shards (webdataset tars), filters and crops as the official loader;
-//!   [`hamer_eval`]: its evaluation npz files.
+//!   [`hamer_eval`]: its evaluation npz files; [`mixture`]: its training mixture (`mix_all`)
+//!   streamed from those shards into training batches.
 //! * [`store`]: the on-disk dataset store (safetensors shards + an index with the
 //!   generating configuration's hash); subsets by fraction.
 //! * [`augment`]: HaMeR's training crop and augmentation; [`loader`]: deterministic batches.
@@ -38,6 +39,7 @@ pub mod camera;
 pub mod hamer_eval;
 pub mod hamer_tars;
 pub mod loader;
+pub mod mixture;
 pub mod occluder;
 pub mod preprocess;
 pub mod readers;

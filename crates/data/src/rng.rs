@@ -16,6 +16,10 @@ pub enum Stream {
     Subset = 5,
     Augment = 6,
     Render = 7,
+    /// Which dataset of a training mixture each draw takes from.
+    Mixture = 8,
+    /// Shard orders and shuffle buffers of streamed training data.
+    Shuffle = 9,
 }
 
 /// SplitMix64's increment (2^64 / golden ratio): the generator's k-th output from
