@@ -468,7 +468,7 @@ fn train_cell(opts: &Options, inp: &Inputs, k: usize, cell: &Cell, stage: &Stage
     let cfg = &cell.config;
     let backbone = backbone_name(&cfg.model.backbone);
     let t0 = Instant::now();
-    let data = TrainData { samples: inp.train_set.clone(), subset: cell.subset.clone() };
+    let data = TrainData::new(inp.train_set.clone(), cell.subset.clone());
     let summary = train_run(opts, cfg.clone(), &inp.hands, data, &stage.run, &inp.val, opts.stop.clone()).with_context(|| format!("training cell {row}"))?;
     let model = hamer::checkpoint::load(&stage.run.model(), None, inp.hands.right(), opts.device)?;
     let (wild, studio, hits) = score(&model, row, &backbone, cell.fraction, &inp.tests, &eval_options())?;

@@ -126,7 +126,7 @@ fn loss_falls_baseline_is_beaten_and_resume_is_exact() {
     // A different config cannot resume this run's checkpoint, nor a different subset.
     let err = resume(&TrainConfig { augment: AugmentConfig::none(), ..config(90) }, &hands, all(), &val, &split, &opts).unwrap_err();
     assert!(err.to_string().contains("different train config"), "{err}");
-    let half_data = TrainData { samples: train_set.clone(), subset: Subset::fraction(train_set.len(), 0.5, cfg.seed).unwrap() };
+    let half_data = TrainData::new(train_set.clone(), Subset::fraction(train_set.len(), 0.5, cfg.seed).unwrap());
     let err = resume(&cfg, &hands, half_data, &val, &split, &opts).unwrap_err().to_string();
     assert!(err.contains("different training subset") && err.contains("16 of 16") && err.contains("8 of 16"), "{err}");
     // A fresh-run folder has no state to resume.

@@ -8,11 +8,16 @@
 //! freihand-evaluation:ROOT          FreiHAND's evaluation split, whatever the command
 //! hint:ANNOTATIONS[,IMAGES]         HInt per-image JSON folder (images default to the same folder)
 //! coco:ANNOTATION_FILE[,IMAGES]     COCO-WholeBody hands (images default to the file's folder)
+//! hamer-tars:ROOT[,MIX.toml]        HaMeR's released shards as its mix_all mixture (training only;
+//!                                   ROOT is hamer_training_data/ or its dataset_tars/), or the
+//!                                   mixture a TOML file describes
+//! hamer-tars:PATTERN[;PATTERN...]   shards of one dataset (brace patterns or folders)
 //! ```
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
+use data::mixture::Mixture;
 use data::readers::{coco_wholebody, freihand, hint, Dataset};
 use data::sample::Sample;
 use data::store;
@@ -39,6 +44,11 @@ pub enum DataSpec {
     Coco {
         annotation_file: PathBuf,
         images: PathBuf,
+    },
+    /// HaMeR's shards, streamed (training only): a release root with an optional mixture
+    /// file, or shard patterns.
+    HamerTars {
+        spec: String,
     },
 }
 
@@ -71,6 +81,7 @@ impl DataSpec {
                 let (annotations, images) = pair(rest, Path::to_path_buf);
                 DataSpec::Hint { annotations, images }
             }
+            "hamer-tars" => DataSpec::HamerTars { spec: rest.to_string() },
             "coco" => {
                 let (annotation_file, images) =
                     pair(rest, |f| f.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf));
@@ -79,7 +90,7 @@ impl DataSpec {
             // A path that merely contains a colon (`./a:b`) is a stored dataset.
             _ if Path::new(arg).exists() => DataSpec::Stored(PathBuf::from(arg)),
             other => bail!(
-                "dataset `{arg}`: unknown reader `{other}:` (expected a dataset folder, freihand:, freihand-training:, freihand-evaluation:, hint: or coco:)"
+                "dataset `{arg}`: unknown reader `{other}:` (expected a dataset folder, freihand:, freihand-training:, freihand-evaluation:, hint:, coco: or hamer-tars:)"
             ),
         })
     }
@@ -110,6 +121,10 @@ impl DataSpec {
                 .with_context(|| format!("reading the images of {what}"))
         };
         let samples = match self {
+            DataSpec::HamerTars { .. } => bail!(
+                "dataset {}: HaMeR's shards are streamed for training (hamer train --data hamer-tars:...); evaluate on HaMeR's evaluation files with hamer-npz:FILE,IMAGES",
+                self.name()
+            ),
             DataSpec::Stored(dir) => {
                 let index = store::open(dir)
                     .with_context(|| format!("opening dataset {}", dir.display()))?;
@@ -183,7 +198,29 @@ impl DataSpec {
             DataSpec::Coco {
                 annotation_file, ..
             } => format!("coco:{}", base(annotation_file)),
+            DataSpec::HamerTars { spec } => format!("hamer-tars:{spec}"),
         }
+    }
+
+    /// The mixture of a `hamer-tars:` argument with `fraction` of each dataset's samples
+    /// (`None` for the other readers): `ROOT` (a folder holding `dataset_tars/` or the
+    /// dataset folders themselves) is HaMeR's `mix_all`, `ROOT,MIX.toml` the mixture the
+    /// file describes over ROOT, anything else shard patterns of one dataset.
+    pub fn mixture(&self, fraction: f64) -> anyhow::Result<Option<Mixture>> {
+        let DataSpec::HamerTars { spec } = self else {
+            return Ok(None);
+        };
+        let mut m = match spec.rsplit_once(',') {
+            Some((root, file)) if file.ends_with(".toml") => {
+                let text = std::fs::read_to_string(file).with_context(|| format!("reading the mixture file {file}"))?;
+                Mixture::from_toml(Path::new(root), &text, file)?
+            }
+            _ if Path::new(spec).is_dir() && (Path::new(spec).join("dataset_tars").is_dir() || data::mixture::MIX_ALL.iter().any(|d| Path::new(spec).join(d.folder).is_dir())) => Mixture::mix_all(Path::new(spec))?,
+            _ => Mixture::single("hamer-tars", spec)?,
+        };
+        m.fraction = fraction;
+        m.validate().map_err(|e| anyhow::anyhow!("dataset hamer-tars:{spec}: {e}"))?;
+        Ok(Some(m))
     }
 }
 
@@ -231,6 +268,7 @@ mod tests {
                 images: "/c".into(),
             },
         );
+        check("hamer-tars:/d/hamer_training_data", DataSpec::HamerTars { spec: "/d/hamer_training_data".into() });
         for bad in ["mpii:/x", "coco:"] {
             assert!(DataSpec::parse(bad).is_err(), "{bad}");
         }

@@ -25,8 +25,13 @@ const DEFAULT_PRINTED: &str = "cpu_vit";
 /// `--config`, that file is used. `--data` and `--val` name a stored dataset folder
 /// (`hamer synth`) or a reader: `freihand:ROOT` (training split;
 /// `freihand-evaluation:ROOT` for the other), `hint:ANNOTATIONS[,IMAGES]`,
-/// `coco:ANNOTATION_FILE[,IMAGES]`. `--data-fraction` trains on a seeded subset of
-/// `--data` (the data-scale switch); a resumed run must get the same data and fraction.
+/// `coco:ANNOTATION_FILE[,IMAGES]`, or HaMeR's released shards streamed as its `mix_all`
+/// mixture: `hamer-tars:ROOT` (HaMeR's `hamer_training_data/`), `hamer-tars:ROOT,MIX.toml`
+/// (datasets, weights and shards of your own), `hamer-tars:PATTERN[;PATTERN...]` (one
+/// dataset's shards). `--data-fraction` trains on a seeded subset of `--data` (the
+/// data-scale switch; for shards, that fraction of each dataset's samples); a resumed run
+/// must get the same data and fraction. A streamed run writes RUNDIR/data_stats.json (per
+/// dataset: samples read, left out, skipped with why, and what each filter removed).
 /// Everything is read and checked before RUNDIR is touched.
 ///
 /// RUNDIR gets config.toml, last.safetensors (resume state, every
@@ -35,7 +40,7 @@ const DEFAULT_PRINTED: &str = "cpu_vit";
 /// model.safetensors (the weights, for `hamer evaluate`).
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Examples:\n  hamer train --print-config micro > run.toml\n  hamer train --config run.toml --data data/train --val data/val --out runs/micro\n  hamer train --config cpu_vit --data data/train --out runs/vit --steps 300 --data-fraction 0.25\n  hamer train --out runs/vit --data data/train --resume"
+    after_help = "Examples:\n  hamer train --print-config micro > run.toml\n  hamer train --config run.toml --data data/train --val data/val --out runs/micro\n  hamer train --config cpu_vit --data data/train --out runs/vit --steps 300 --data-fraction 0.25\n  hamer train --out runs/vit --data data/train --resume\n  hamer train --config hamer --data hamer-tars:hamer_training_data --out runs/hamer --device cuda"
 )]
 pub struct TrainArgs {
     /// Print a complete training config (TOML) and exit: a preset name (default cpu_vit).
@@ -109,6 +114,28 @@ fn read_config(arg: Option<&str>, run: &RunDir, resume: bool) -> anyhow::Result<
     }
 }
 
+/// The file of a streamed run's per-dataset counts.
+const STREAM_STATS: &str = "data_stats.json";
+
+/// Writes a streamed run's per-dataset counts (read, left out by the fraction, filtered,
+/// skipped with why) to RUNDIR/data_stats.json and one line per dataset to stderr.
+fn write_stream_stats(trainer: &Trainer<'_>) -> anyhow::Result<()> {
+    let stats = trainer.stream_stats();
+    if stats.is_empty() {
+        return Ok(());
+    }
+    for s in stats {
+        let f = &s.filters;
+        eprintln!(
+            "{}: {} samples read ({} left out by the fraction, {} skipped), {} hands: {} kept, {} with too few keypoints, {} over the reprojection threshold",
+            s.name, s.samples_read, s.samples_left_out, s.skipped, f.hands_read, f.hands_kept, f.dropped_few_keypoints, f.dropped_reprojection
+        );
+    }
+    let text = serde_json::to_string_pretty(&serde_json::json!({"step": trainer.steps_done(), "datasets": stats}))? + "\n";
+    outfile::write(trainer.run_dir().dir().join(STREAM_STATS), text)?;
+    Ok(())
+}
+
 /// Runs `hamer train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(name) = &args.print_config {
@@ -147,18 +174,26 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     // Read everything before the run folder is touched.
     let hands = HandModels::builtin()?;
     let hands_mean = hands.right().hands_mean.clone();
-    let train_set = DataSpec::parse(data)?
-        .load(Purpose::Train, args.skip_missing, &hands_mean)
-        .with_context(|| format!("loading the training data {data}"))?;
+    let spec = DataSpec::parse(data)?;
     let val = match args.val.as_deref() {
         Some(v) => DataSpec::parse(v)?
             .load(Purpose::Evaluate, args.skip_missing, &hands_mean)
             .with_context(|| format!("loading the validation data {v}"))?,
         None => Vec::new(),
     };
-    let n_train = train_set.len();
-    let subset = Subset::fraction(n_train, args.data_fraction, cfg.seed)?;
-    let train_data = TrainData { samples: Arc::new(train_set), subset };
+    let (train_data, n_train) = match spec.mixture(args.data_fraction)? {
+        Some(mixture) => {
+            eprintln!("streaming {}", mixture.describe());
+            let d = TrainData::mixture(mixture, cfg.seed, cfg.rescale_factor).with_context(|| format!("reading the training data {data}"))?;
+            (d, None)
+        }
+        None => {
+            let train_set = spec.load(Purpose::Train, args.skip_missing, &hands_mean).with_context(|| format!("loading the training data {data}"))?;
+            let n_train = train_set.len();
+            let subset = Subset::fraction(n_train, args.data_fraction, cfg.seed)?;
+            (TrainData::new(Arc::new(train_set), subset), Some(n_train))
+        }
+    };
     let what = || format!("training {} on {data}", out.display());
     // The trainer seeds libtorch's generator from the config's seed itself.
     let mut trainer = if args.resume && run.has_resume_state() {
@@ -170,18 +205,25 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         Trainer::new(cfg.clone(), &hands, train_data, run.clone(), device).with_context(what)?
     };
     let opts = RunOptions { progress: !args.quiet, stop_after: args.stop_after, stop: None };
-    let summary = hamer::train::run(&mut trainer, &val, &opts).with_context(what)?;
+    let result = hamer::train::run(&mut trainer, &val, &opts);
+    if n_train.is_none() {
+        write_stream_stats(&trainer)?;
+    }
+    let summary = result.with_context(what)?;
 
     let resumed = summary
         .resumed_from
         .map_or(String::new(), |s| format!(", resumed from step {s}"));
+    let used = match n_train {
+        Some(n) => format!("{} of {n} training samples used", summary.train_samples),
+        None => format!("streamed from {data}, data stats in {}", run.dir().join(STREAM_STATS).display()),
+    };
     println!(
-        "run {}: step {} of {} ({} this call{resumed}), {} of {n_train} training samples used",
+        "run {}: step {} of {} ({} this call{resumed}), {used}",
         out.display(),
         summary.steps,
         cfg.schedule.steps,
         summary.steps_run,
-        summary.train_samples
     );
     let loss = |l: Option<f64>| l.map_or("n/a".to_string(), |v| format!("{v:.5}"));
     println!(

@@ -47,7 +47,7 @@
 //! let samples = Arc::new(world.generate(0..24)?);
 //! let cfg = presets::preset("micro").expect("a built-in preset");
 //! let subset = Subset::fraction(samples.len(), 0.5, cfg.seed)?;
-//! let data = TrainData { samples, subset };
+//! let data = TrainData::new(samples, subset);
 //! let mut trainer = Trainer::new(cfg, &hands, data, RunDir::new("runs/micro"), tch::Device::Cpu)?;
 //! let summary = train::run(&mut trainer, &[], &RunOptions::default())?;
 //! println!("loss {:?} -> {:?}", summary.first_loss, summary.last_loss);
@@ -119,6 +119,8 @@ pub enum TrainError {
     NoData { of: usize },
     #[error("the training subset is drawn from {subset} samples but the training set has {samples}")]
     SubsetSize { subset: usize, samples: usize },
+    #[error("training data: {message}")]
+    Data { message: String },
     #[error("unknown shipped backbone `{name}` (expected one of {known:?})")]
     UnknownShipped { name: String, known: &'static [&'static str] },
     #[error("the schedule's {steps} steps are done")]

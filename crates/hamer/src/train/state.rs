@@ -34,6 +34,8 @@ pub(super) struct Saved<'a> {
     pub cfg: &'a TrainConfig,
     pub subset: &'a SubsetRecord,
     pub history: &'a History,
+    /// Where a streamed run's data stream is.
+    pub stream: Option<&'a data::mixture::StreamPosition>,
 }
 
 /// Writes the resume state of `model` and `opt` into `run`.
@@ -53,7 +55,7 @@ pub(super) fn save(run: &RunDir, model: &Hamer, opt: &AdamW, saved: &Saved<'_>) 
     fn json<T: Serialize + ?Sized>(v: &T, err: impl Fn(String) -> TrainError) -> Result<String> {
         serde_json::to_string(v).map_err(|e| err(e.to_string()))
     }
-    let metadata = HashMap::from([
+    let mut metadata = HashMap::from([
         ("format".to_string(), "hamer-rs-train/1".to_string()),
         ("step".to_string(), saved.step.to_string()),
         (crate::checkpoint::CONFIG_METADATA_KEY.to_string(), json(&model.config().resolved(), err)?),
@@ -61,12 +63,16 @@ pub(super) fn save(run: &RunDir, model: &Hamer, opt: &AdamW, saved: &Saved<'_>) 
         ("subset".to_string(), json(saved.subset, err)?),
         ("curves".to_string(), json(saved.history, err)?),
     ]);
+    if let Some(p) = saved.stream {
+        metadata.insert("data_stream".to_string(), json(p, err)?);
+    }
     run.write_state(&named, metadata)
 }
 
 /// Reads the resume state at `path` into the model and optimiser after checking that it
-/// was written by a run of `cfg` on `subset`; returns its step and history.
-pub(super) fn load(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainConfig, subset: &SubsetRecord) -> Result<(usize, History)> {
+/// was written by a run of `cfg` on `subset`; returns its step, history and, for a streamed
+/// run, its data stream's position.
+pub(super) fn load(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainConfig, subset: &SubsetRecord) -> Result<(usize, History, Option<data::mixture::StreamPosition>)> {
     let err = |message: String| TrainError::Checkpoint { path: path.to_path_buf(), message };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
@@ -82,6 +88,7 @@ pub(super) fn load(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainC
     }
     let step: usize = field("step")?.parse().map_err(|_| err("the metadata's step is not a number".into()))?;
     let history: History = meta.get("curves").map(|s| serde_json::from_str(s).map_err(|e| err(e.to_string()))).transpose()?.unwrap_or_default();
+    let position = meta.get("data_stream").map(|s| serde_json::from_str(s).map_err(|e| err(e.to_string()))).transpose()?;
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
     let get = |name: &str| -> Result<Tensor> { read_tensor(&st, name).map_err(err) };
     let device = model.device();
@@ -99,5 +106,5 @@ pub(super) fn load(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainC
         opt.steps = steps;
         Ok(())
     })?;
-    Ok((step, history))
+    Ok((step, history, position))
 }

@@ -21,7 +21,11 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use data::mixture::Mixture;
 use data::sample::Sample;
+
+/// Draws of a mixture whose labels give a run's mean parameters.
+pub const MEAN_PARAM_DRAWS: usize = 512;
 
 use super::{Result, TrainError};
 
@@ -75,7 +79,7 @@ impl Subset {
     /// What a run records of the subset it trained on.
     pub fn record(&self) -> SubsetRecord {
         let bytes: Vec<u8> = self.indices.iter().flat_map(|&i| (i as u64).to_le_bytes()).collect();
-        SubsetRecord { samples: self.len(), of: self.of, digest: data::store::sha256_hex(&bytes) }
+        SubsetRecord { samples: self.len(), of: self.of, digest: data::store::sha256_hex(&bytes), mixture: None }
     }
 }
 
@@ -99,19 +103,31 @@ pub struct SubsetRecord {
     pub samples: usize,
     pub of: usize,
     pub digest: String,
+    /// For a streamed mixture ([`TrainData::mixture`]): its description (`samples` and
+    /// `of` are 0, the digest is the mixture's [`data::mixture::Mixture::fingerprint`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mixture: Option<String>,
 }
 
 impl std::fmt::Display for SubsetRecord {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} of {} samples, digest {}", self.samples, self.of, &self.digest[..self.digest.len().min(12)])
+        match &self.mixture {
+            Some(m) => write!(f, "the mixture of {m}, digest {}", &self.digest[..self.digest.len().min(12)]),
+            None => write!(f, "{} of {} samples, digest {}", self.samples, self.of, &self.digest[..self.digest.len().min(12)]),
+        }
     }
 }
 
-/// What a run trains on: a training set and the subset of it the caller chose.
+/// What a run trains on: a training set and the subset of it the caller chose, or a
+/// mixture streamed from shards ([`TrainData::mixture`]).
 #[derive(Clone)]
 pub struct TrainData {
+    /// The training set (for a mixture: the labels of its first draws, which the head's
+    /// mean parameters come from; their images are not decoded).
     pub samples: Arc<Vec<Sample>>,
     pub subset: Subset,
+    /// The mixture the batches are streamed from, when there is one.
+    pub stream: Option<Arc<Mixture>>,
 }
 
 impl std::fmt::Debug for TrainData {
@@ -124,7 +140,32 @@ impl TrainData {
     /// Every sample of `samples`.
     pub fn all(samples: Arc<Vec<Sample>>) -> Self {
         let subset = Subset::all(samples.len());
-        Self { samples, subset }
+        Self { samples, subset, stream: None }
+    }
+
+    /// The `subset` of `samples`.
+    pub fn new(samples: Arc<Vec<Sample>>, subset: Subset) -> Self {
+        Self { samples, subset, stream: None }
+    }
+
+    /// Batches streamed from `mixture` with the run's `seed` (its fraction is the data-scale
+    /// switch); the head's mean parameters come from the labels of the first
+    /// [`MEAN_PARAM_DRAWS`] draws.
+    ///
+    /// # Errors
+    /// [`TrainError::Data`] for a mixture that cannot be read.
+    pub fn mixture(mixture: Mixture, seed: u64, rescale_factor: f32) -> Result<Self> {
+        let labels = data::mixture::first_labels(&mixture, seed, MEAN_PARAM_DRAWS, rescale_factor).map_err(|e| TrainError::Data { message: e.to_string() })?;
+        let samples = Arc::new(labels);
+        Ok(Self { subset: Subset::all(samples.len()), samples, stream: Some(Arc::new(mixture)) })
+    }
+
+    /// What a run records of its data.
+    pub fn record(&self) -> SubsetRecord {
+        match &self.stream {
+            None => self.subset.record(),
+            Some(m) => SubsetRecord { samples: 0, of: 0, digest: m.fingerprint(), mixture: Some(m.describe()) },
+        }
     }
 
     pub(super) fn check(&self) -> Result<()> {

@@ -11,6 +11,7 @@ use serde::Serialize;
 use tch::{Device, Tensor};
 
 use data::loader::{Batch, Loader, LoaderConfig};
+use data::mixture::{SourceStats, StreamLoader, StreamPosition};
 use data::rng::{sample_rng, Stream};
 use data::sample::Sample;
 use data::synth::HandModels;
@@ -66,9 +67,20 @@ pub struct Trainer<'a> {
     pub(super) history: History,
     /// Batches `step..loader_end`, made on a thread ahead of the steps; started by the
     /// first step (and again by a step past `loader_end`).
-    loader: Option<(Loader, usize)>,
+    loader: Option<(Batches, usize)>,
+    /// For streamed data: where the stream is after the last batch taken (saved with the
+    /// resume state).
+    stream_position: StreamPosition,
+    /// For streamed data: what the datasets' streams have done (the loader's last report).
+    stream_stats: Vec<SourceStats>,
     /// Where the next loader stops making batches (the loop's last step).
     pub(super) loader_end: usize,
+}
+
+/// Where batches come from: the in-memory loader or the mixture's stream.
+enum Batches {
+    Memory(Loader),
+    Stream(StreamLoader),
 }
 
 impl std::fmt::Debug for Trainer<'_> {
@@ -106,8 +118,11 @@ impl<'a> Trainer<'a> {
             return Err(TrainError::NoResumeState { path: run.last() });
         }
         let (mut trainer, config_text) = Self::build(cfg, hands, data, run, device)?;
-        let (step, history) = state::load(&trainer.run.last(), &mut trainer.model, &mut trainer.opt, &trainer.cfg, &trainer.subset_record)?;
+        let (step, history, position) = state::load(&trainer.run.last(), &mut trainer.model, &mut trainer.opt, &trainer.cfg, &trainer.subset_record)?;
         (trainer.step, trainer.history, trainer.resumed_from) = (step, history, Some(step));
+        if trainer.data.stream.is_some() {
+            trainer.stream_position = position.ok_or_else(|| TrainError::Checkpoint { path: trainer.run.last(), message: "no data stream position in the metadata (written by a run on stored data?)".into() })?;
+        }
         trainer.run.create(&config_text)?;
         Ok(trainer)
     }
@@ -123,9 +138,9 @@ impl<'a> Trainer<'a> {
         let s = &cfg.schedule;
         let opt = AdamW::new(&model.var_store().variables(), s.lr, s.weight_decay, &is_backbone, s.backbone_lr_ratio);
         let disc_vars = model.var_store().variables().into_iter().filter(|(k, _)| is_disc(k)).map(|(_, t)| t).collect();
-        let subset_record = data.subset.record();
+        let subset_record = data.record();
         let loader_end = cfg.schedule.steps;
-        let trainer = Self { cfg, hands, data, subset_record, run, device, model, keypoint_head, opt, disc_vars, step: 0, resumed_from: None, history: History::default(), loader: None, loader_end };
+        let trainer = Self { cfg, hands, data, subset_record, run, device, model, keypoint_head, opt, disc_vars, step: 0, resumed_from: None, history: History::default(), loader: None, stream_position: StreamPosition::default(), stream_stats: Vec::new(), loader_end };
         Ok((trainer, config_text))
     }
 
@@ -160,10 +175,24 @@ impl<'a> Trainer<'a> {
             let end = self.loader_end.clamp(step + 1, self.cfg.schedule.steps);
             let c = &self.cfg;
             let loader_cfg = LoaderConfig { seed: c.seed, batch_size: c.schedule.batch_size, crop_size: c.model.image_size as usize, rescale_factor: c.rescale_factor, augment: c.augment.clone() };
-            self.loader = Some((Loader::spawn(self.data.samples.clone(), self.data.subset.shared(), loader_cfg, step, end, 2), end));
+            let batches = match &self.data.stream {
+                None => Batches::Memory(Loader::spawn(self.data.samples.clone(), self.data.subset.shared(), loader_cfg, step, end, 2)),
+                Some(m) => Batches::Stream(StreamLoader::spawn(m.clone(), loader_cfg, self.stream_position.clone(), step, end, 2)),
+            };
+            self.loader = Some((batches, end));
         }
-        let (loader, _) = self.loader.as_mut().expect("started above");
-        let batch = loader.next_batch().ok_or_else(|| TrainError::Io { path: self.run.dir().to_path_buf(), message: "the data loader stopped early".into() })?;
+        let stopped = || TrainError::Io { path: self.run.dir().to_path_buf(), message: "the data loader stopped early".into() };
+        let batch = match &mut self.loader.as_mut().expect("started above").0 {
+            Batches::Memory(loader) => loader.next_batch().ok_or_else(stopped)?,
+            Batches::Stream(loader) => {
+                let (batch, position) = loader.next_batch().ok_or_else(stopped)?.map_err(|message| TrainError::Data { message })?;
+                self.stream_position = position;
+                if let Ok(stats) = loader.stats.lock() {
+                    self.stream_stats.clone_from(&stats);
+                }
+                batch
+            }
+        };
         debug_assert_eq!(batch.step, step);
         Ok(batch)
     }
@@ -256,7 +285,8 @@ impl<'a> Trainer<'a> {
     /// # Errors
     /// [`TrainError::Checkpoint`] when it cannot be written.
     pub fn save_checkpoint(&self) -> Result<()> {
-        let saved = Saved { step: self.step, cfg: &self.cfg, subset: &self.subset_record, history: &self.history };
+        let stream = self.data.stream.is_some().then_some(&self.stream_position);
+        let saved = Saved { step: self.step, cfg: &self.cfg, subset: &self.subset_record, history: &self.history, stream };
         state::save(&self.run, &self.model, &self.opt, &saved)
     }
 
@@ -293,6 +323,12 @@ impl<'a> Trainer<'a> {
     /// What the run trains on.
     pub fn subset(&self) -> &SubsetRecord {
         &self.subset_record
+    }
+
+    /// For streamed data: what each dataset's stream has read, filtered and skipped (over
+    /// the whole run, a resumed run's replay included); empty otherwise.
+    pub fn stream_stats(&self) -> &[SourceStats] {
+        &self.stream_stats
     }
 
     /// The loss and validation curves of the whole run so far.
