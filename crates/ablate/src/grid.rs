@@ -50,6 +50,43 @@ pub struct Options {
     pub preset_source: String,
     /// Set by another thread: the training in progress writes a resume checkpoint and stops.
     pub stop: Option<Arc<std::sync::atomic::AtomicBool>>,
+    /// HaMeR's released training data (`--data`), in place of the synthetic training set.
+    pub real: Option<RealData>,
+}
+
+/// The paper's own training data for the cells (`ablate --data ROOT[,MIX.toml]`): HaMeR's
+/// `mix_all` streamed from its released shards (or the mixture a TOML file describes), the
+/// data-scale switch a per-dataset sample fraction, the backbones starting from the given
+/// weights (the paper's: ViTPose-H converted by `cargo xtask convert-vitpose`, ImageNet
+/// ResNet-50) instead of the synthetic pretraining stage.
+#[derive(Clone, Debug)]
+pub struct RealData {
+    /// The `--data` argument (passed on to the cells' processes).
+    pub spec: String,
+    /// Its mixture, fraction 1.
+    pub mixture: data::mixture::Mixture,
+    /// Each family's starting weights (`None`: trained from scratch, said in the log).
+    pub inits: crate::preset::Families<Option<BackboneInit>>,
+}
+
+impl RealData {
+    /// Reads `--data ROOT[,MIX.toml]` (ROOT: `hamer_training_data/` or its `dataset_tars/`).
+    ///
+    /// # Errors
+    /// A release or mixture file that cannot be read (naming what is missing).
+    pub fn new(spec: &str, vit: Option<PathBuf>, resnet: Option<PathBuf>) -> Result<Self> {
+        let mixture = match spec.rsplit_once(',') {
+            Some((root, file)) if file.ends_with(".toml") => {
+                let text = std::fs::read_to_string(file).with_context(|| format!("reading the mixture file {file}"))?;
+                data::mixture::Mixture::from_toml(Path::new(root), &text, file)?
+            }
+            _ => data::mixture::Mixture::mix_all(Path::new(spec))?,
+        };
+        for path in vit.iter().chain(&resnet) {
+            anyhow::ensure!(path.is_file(), "backbone weights {} do not exist", path.display());
+        }
+        Ok(Self { spec: spec.to_string(), mixture, inits: crate::preset::Families { resnet: resnet.map(BackboneInit::File), vit: vit.map(BackboneInit::File) } })
+    }
 }
 
 /// What a finished stage (pretraining run or cell) leaves in its `results.json`:
@@ -386,8 +423,15 @@ fn inputs(opts: &Options, shipped: Vec<(BackboneInit, ShippedRecord)>) -> Result
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let hands = HandModels::builtin()?;
     let data_root = opts.out.join("data");
-    let train_cfg = SynthConfig { spp: p.spp, ..SynthConfig::training(p.seed, p.train_count, p.image_size()) };
-    let train_set = Arc::new(dataset(&data_root, "train", &train_cfg)?);
+    // With HaMeR's data the cells stream it; the baseline's mean parameters come from the
+    // labels of its first draws, as a streamed cell's head does.
+    let train_set = match &opts.real {
+        Some(real) => Arc::new(data::mixture::first_labels(&real.mixture, p.seed, hamer::train::subset::MEAN_PARAM_DRAWS, p.cells.resnet.rescale_factor)?),
+        None => {
+            let train_cfg = SynthConfig { spp: p.spp, ..SynthConfig::training(p.seed, p.train_count, p.image_size()) };
+            Arc::new(dataset(&data_root, "train", &train_cfg)?)
+        }
+    };
     let val = val_set(p, &data_root)?;
     let mut tests = Vec::new();
     let mut test_cfgs = Vec::new();
@@ -397,7 +441,22 @@ fn inputs(opts: &Options, shipped: Vec<(BackboneInit, ShippedRecord)>) -> Result
         test_cfgs.push(cfg);
     }
     let tests_hash = store::config_hash(&test_cfgs)?;
-    let pre = pretraining(opts, &hands, &data_root, &val, shipped, None)?;
+    let pre = match &opts.real {
+        Some(real) => {
+            let mut pre = Pretrained { results: Vec::new(), weights: Vec::new(), reused: Vec::new() };
+            for family in FAMILIES {
+                match real.inits.get(family) {
+                    Some(init) => {
+                        say(format!("{}: the backbone starts from {init}", family.name()));
+                        pre.weights.push((family, init.clone()));
+                    }
+                    None => say(format!("{}: no starting weights given (--vitpose / --resnet-init); its backbone trains from scratch", family.name())),
+                }
+            }
+            pre
+        }
+        None => pretraining(opts, &hands, &data_root, &val, shipped, None)?,
+    };
     Ok(Inputs { hands, train_set, val, tests, tests_hash, pre })
 }
 
@@ -409,12 +468,14 @@ struct Cell {
     /// The share of the training set (the paper's data scale).
     fraction: f64,
     subset: Subset,
+    /// With HaMeR's data: the mixture at the cell's fraction.
+    mixture: Option<data::mixture::Mixture>,
     hash: String,
 }
 
 /// Cell `k` (0-based, in [`ROWS`] order): its family's training preset starting from the
 /// family's pretrained backbone, on its data scale's subset of the `train_count` samples.
-fn cell_config(p: &Preset, pre: &Pretrained, k: usize) -> Result<Cell> {
+fn cell_config(p: &Preset, real: Option<&RealData>, pre: &Pretrained, k: usize) -> Result<Cell> {
     let (_, family, scale) = ROWS[k];
     let fraction = match scale {
         Scale::Small => p.small_fraction,
@@ -422,7 +483,15 @@ fn cell_config(p: &Preset, pre: &Pretrained, k: usize) -> Result<Cell> {
     };
     let mut config = p.cells.get(family).clone();
     config.backbone_init = pre.weights.iter().find(|(f, _)| *f == family).map(|(_, init)| init.clone());
-    let subset = Subset::fraction(p.train_count, fraction, config.seed)?;
+    let mixture = real.map(|r| data::mixture::Mixture { fraction, ..r.mixture.clone() });
+    let subset = match &mixture {
+        Some(_) => Subset::all(0),
+        None => Subset::fraction(p.train_count, fraction, config.seed)?,
+    };
+    let record = match &mixture {
+        Some(m) => hamer::train::SubsetRecord { samples: 0, of: 0, digest: m.fingerprint(), mixture: Some(m.describe()) },
+        None => subset.record(),
+    };
     // The weights' content is part of the cell's identity (shipped files can be remade in
     // place), their path is not (a moved checkout keeps its cached cells).
     let init_digest = config.backbone_init.as_ref().map(BackboneInit::digest).transpose()?;
@@ -430,21 +499,24 @@ fn cell_config(p: &Preset, pre: &Pretrained, k: usize) -> Result<Cell> {
     // A pinned instruction set is part of the identity too (it changes the rounding);
     // unpinned cells keep the hashes they had before pins existed.
     let hash = match p.cpu_isa {
-        None => store::config_hash(&(&identity, &init_digest, &subset.record()))?,
-        Some(pin) => store::config_hash(&(&identity, &init_digest, &subset.record(), pin.to_string()))?,
+        None => store::config_hash(&(&identity, &init_digest, &record))?,
+        Some(pin) => store::config_hash(&(&identity, &init_digest, &record, pin.to_string()))?,
     };
-    Ok(Cell { config, fraction, subset, hash })
+    Ok(Cell { config, fraction, subset, mixture, hash })
 }
 
 /// The line that announces cell `k`.
 fn cell_banner(p: &Preset, k: usize, cell: &Cell, resuming: bool) -> String {
+    let of = match &cell.mixture {
+        Some(m) => format!("each dataset of HaMeR's data ({} datasets, {} shards)", m.sources.len(), m.shard_count()),
+        None => format!("{} samples", cell.subset.of()),
+    };
     format!(
-        "cell {}/4 {}: {} on {:.0} % of {} samples, {} steps{}",
+        "cell {}/4 {}: {} on {:.0} % of {of}, {} steps{}",
         k + 1,
         ROWS[k].0,
         backbone_name(backbone_of(p, ROWS[k].1)),
         100.0 * cell.fraction,
-        cell.subset.of(),
         cell.config.schedule.steps,
         if resuming { " (resuming)" } else { "" }
     )
@@ -468,7 +540,10 @@ fn train_cell(opts: &Options, inp: &Inputs, k: usize, cell: &Cell, stage: &Stage
     let cfg = &cell.config;
     let backbone = backbone_name(&cfg.model.backbone);
     let t0 = Instant::now();
-    let data = TrainData::new(inp.train_set.clone(), cell.subset.clone());
+    let data = match &cell.mixture {
+        Some(m) => TrainData::mixture(m.clone(), cfg.seed, cfg.rescale_factor)?,
+        None => TrainData::new(inp.train_set.clone(), cell.subset.clone()),
+    };
     let summary = train_run(opts, cfg.clone(), &inp.hands, data, &stage.run, &inp.val, opts.stop.clone()).with_context(|| format!("training cell {row}"))?;
     let model = hamer::checkpoint::load(&stage.run.model(), None, inp.hands.right(), opts.device)?;
     let (wild, studio, hits) = score(&model, row, &backbone, cell.fraction, &inp.tests, &eval_options())?;
@@ -501,7 +576,7 @@ pub fn run_cell(opts: &Options, k: usize, threads: usize) -> Result<()> {
     let opts = Options { resume: true, stop: stop_with_parent(), ..opts.clone() };
     let shipped = shipped_records(&opts.preset)?;
     let inp = inputs(&opts, shipped)?;
-    let cell = cell_config(&opts.preset, &inp.pre, k)?;
+    let cell = cell_config(&opts.preset, opts.real.as_ref(), &inp.pre, k)?;
     let stage = Stage::<CellBody>::open(&opts, &slug(ROWS[k].0), &cell.hash)?;
     if stage.finished.is_some() {
         say(format!("cell {}/4 {}: finished earlier", k + 1, ROWS[k].0));
@@ -616,6 +691,14 @@ fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
             let file = open.open(&log).with_context(|| format!("opening {}", log.display()))?;
             let mut cmd = std::process::Command::new(&exe);
             cmd.arg("--preset").arg(&opts.preset_source).arg("--out").arg(&opts.out).args(["--device", &device_arg(opts.device), "--quiet", "--cell", &k.to_string(), "--threads", &threads.to_string()]);
+            if let Some(real) = &opts.real {
+                cmd.arg("--data").arg(&real.spec);
+                for (flag, init) in [("--vitpose", &real.inits.vit), ("--resnet-init", &real.inits.resnet)] {
+                    if let Some(BackboneInit::File(path)) = init {
+                        cmd.arg(flag).arg(path);
+                    }
+                }
+            }
             let process = cmd.stdout(std::process::Stdio::null()).stderr(file).spawn().with_context(|| format!("starting cell {} ({})", k + 1, exe.display()))?;
             let bar = multi.as_ref().map(|m| {
                 let pb = m.add(indicatif::ProgressBar::new(steps));
@@ -742,7 +825,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let mut bodies: Vec<Option<CellBody>> = vec![None; ROWS.len()];
     let mut reused_rows = Vec::new();
     for (k, (row, _, _)) in ROWS.iter().enumerate() {
-        let cell = cell_config(p, &inp.pre, k)?;
+        let cell = cell_config(p, opts.real.as_ref(), &inp.pre, k)?;
         let stage = Stage::<CellBody>::open(opts, &slug(row), &cell.hash)?;
         if let Some(mut body) = stage.finished.clone().filter(|_| stage.run.model().exists()) {
             say(format!("cell {}/4 {row}: finished earlier, re-using {}", k + 1, stage.dir.display()));
@@ -801,6 +884,7 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let report = GridReport {
         preset: p.name.clone(),
         synthetic: true,
+        training_data: opts.real.as_ref().map(|r| format!("`{}`: {}", r.spec, r.mixture.describe())),
         commit: opts.commit.clone(),
         machine: Some(machine(opts.device)),
         total_wall_clock_s: t_start.elapsed().as_secs_f64(),
@@ -882,7 +966,7 @@ mod tests {
         let pre = from_shipped(shipped_records(&p).unwrap());
         let expected = [(cell(&resnet, "cpu_resnet"), 0.25, 1500), (cell(&resnet, "cpu_resnet"), 1.0, 6000), (cell(&vit, "cpu_vit"), 0.25, 1500), (cell(&vit, "cpu_vit"), 1.0, 6000)];
         for (k, (config, fraction, samples)) in expected.into_iter().enumerate() {
-            let c = cell_config(&p, &pre, k).unwrap();
+            let c = cell_config(&p, None, &pre, k).unwrap();
             assert_eq!(c.config, config, "cell {k}");
             assert_eq!((c.fraction, c.subset.len()), (fraction, samples), "cell {k}");
             assert_eq!(c.subset.indices(), store::subset_indices(6000, fraction, 0), "cell {k}");

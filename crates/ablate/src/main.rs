@@ -9,7 +9,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-/// The paper's Table 5 (backbone x data scale) on the synthetic hand world.
+/// The paper's Table 5 (backbone x data scale) on the synthetic hand world, or on
+/// HaMeR's released training data with `--data`.
 ///
 /// Example: `cargo xtask ablate --preset smoke --out /tmp/ablate`
 #[derive(Parser, Debug)]
@@ -37,6 +38,21 @@ struct Args {
     /// With --pretrain-only: only this backbone family (resnet or vit).
     #[arg(long, requires = "pretrain_only", value_enum)]
     family: Option<ablate::grid::Family>,
+    /// Train the cells on HaMeR's released training data instead of the synthetic world:
+    /// ROOT is the unpacked `hamer_training_data/` (its `dataset_tars/` streamed as the
+    /// paper's `mix_all`; the base design sees `small_fraction` of each dataset's samples),
+    /// or `ROOT,MIX.toml` for a mixture of your own. Meant for `--preset paper` on GPUs.
+    #[arg(long, value_name = "ROOT[,MIX.toml]")]
+    data: Option<String>,
+    /// With --data: the ViT cells' starting backbone, ViTPose-H as `cargo xtask
+    /// convert-vitpose` writes it (HaMeR's `vitpose_backbone.pth`); without it they train
+    /// from scratch.
+    #[arg(long, value_name = "FILE", requires = "data")]
+    vitpose: Option<PathBuf>,
+    /// With --data: the ResNet cells' starting backbone (safetensors with `backbone.*`
+    /// tensors, e.g. ImageNet ResNet-50 weights converted to the model's names).
+    #[arg(long, value_name = "FILE", requires = "data")]
+    resnet_init: Option<PathBuf>,
     /// Internal: train and score only this cell (0-based), as the grid's child process.
     #[arg(long, hide = true)]
     cell: Option<usize>,
@@ -65,7 +81,19 @@ fn run(args: Args) -> Result<()> {
         .ok()
         .filter(|o| o.status.success())
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-    let opts = ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit, preset_source: args.preset.clone(), stop: None };
+    let real = match &args.data {
+        Some(spec) => Some(ablate::grid::RealData::new(spec, args.vitpose.clone(), args.resnet_init.clone()).with_context(|| format!("--data {spec}"))?),
+        None => {
+            if args.cell.is_none() && !args.pretrain_only {
+                eprintln!("[ablate] training on the synthetic hand world (give --data ROOT for HaMeR's released training data)");
+            }
+            None
+        }
+    };
+    if let Some(r) = &real {
+        eprintln!("[ablate] training on HaMeR's data: {}", r.mixture.describe());
+    }
+    let opts = ablate::grid::Options { preset, out: out.clone(), resume: args.resume, device, progress: !args.quiet, commit, preset_source: args.preset.clone(), stop: None, real };
     if let Some(k) = args.cell {
         return ablate::grid::run_cell(&opts, k, args.threads);
     }

@@ -79,6 +79,10 @@ pub struct CellResult {
 pub struct GridReport {
     pub preset: String,
     pub synthetic: bool,
+    /// What the cells trained on when it is not the synthetic world (`--data`: HaMeR's
+    /// released mixture, described).
+    #[serde(default)]
+    pub training_data: Option<String>,
     pub commit: Option<String>,
     /// The machine the call ran on and libtorch's CPU kernels
     /// ([`torch_env::cpu`]: numbers are reproducible on the same kernels).
@@ -208,7 +212,14 @@ impl GridReport {
         let domains = self.domains();
         let mut s = String::new();
         let _ = writeln!(s, "# Data/model ablation (HaMeR Table 5), preset `{}`\n", self.preset);
-        if self.synthetic {
+        if let Some(data) = &self.training_data {
+            let _ = writeln!(
+                s,
+                "The cells trained on HaMeR's released training data ({data}); the scores below are measured on the synthetic \
+                 test domains of this workspace. Score the cells' `model.safetensors` on the paper's benchmarks with \
+                 `cargo xtask eval-paper`.\n"
+            );
+        } else if self.synthetic {
             s.push_str(
                 "All numbers are measured on the synthetic hand world rendered by this workspace \
                  (not on HInt/FreiHAND); they show the direction of each effect, not the paper's values.\n\n",
@@ -503,6 +514,7 @@ mod tests {
             pretraining: Vec::new(),
             preset: "smoke".into(),
             synthetic: true,
+            training_data: None,
             commit: None,
             machine: None,
             total_wall_clock_s: 8.0,

@@ -114,26 +114,15 @@ fn read_config(arg: Option<&str>, run: &RunDir, resume: bool) -> anyhow::Result<
     }
 }
 
-/// The file of a streamed run's per-dataset counts.
-const STREAM_STATS: &str = "data_stats.json";
-
-/// Writes a streamed run's per-dataset counts (read, left out by the fraction, filtered,
-/// skipped with why) to RUNDIR/data_stats.json and one line per dataset to stderr.
-fn write_stream_stats(trainer: &Trainer<'_>) -> anyhow::Result<()> {
-    let stats = trainer.stream_stats();
-    if stats.is_empty() {
-        return Ok(());
-    }
-    for s in stats {
+/// One line per dataset of a streamed run's counts (the file is RUNDIR/data_stats.json).
+fn print_stream_stats(trainer: &Trainer<'_>) {
+    for s in trainer.stream_stats() {
         let f = &s.filters;
         eprintln!(
             "{}: {} samples read ({} left out by the fraction, {} skipped), {} hands: {} kept, {} with too few keypoints, {} over the reprojection threshold",
             s.name, s.samples_read, s.samples_left_out, s.skipped, f.hands_read, f.hands_kept, f.dropped_few_keypoints, f.dropped_reprojection
         );
     }
-    let text = serde_json::to_string_pretty(&serde_json::json!({"step": trainer.steps_done(), "datasets": stats}))? + "\n";
-    outfile::write(trainer.run_dir().dir().join(STREAM_STATS), text)?;
-    Ok(())
 }
 
 /// Runs `hamer train`.
@@ -206,9 +195,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     };
     let opts = RunOptions { progress: !args.quiet, stop_after: args.stop_after, stop: None };
     let result = hamer::train::run(&mut trainer, &val, &opts);
-    if n_train.is_none() {
-        write_stream_stats(&trainer)?;
-    }
+    print_stream_stats(&trainer);
     let summary = result.with_context(what)?;
 
     let resumed = summary
@@ -216,7 +203,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         .map_or(String::new(), |s| format!(", resumed from step {s}"));
     let used = match n_train {
         Some(n) => format!("{} of {n} training samples used", summary.train_samples),
-        None => format!("streamed from {data}, data stats in {}", run.dir().join(STREAM_STATS).display()),
+        None => format!("streamed from {data}, data stats in {}", run.data_stats().display()),
     };
     println!(
         "run {}: step {} of {} ({} this call{resumed}), {used}",

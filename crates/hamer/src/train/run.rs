@@ -66,6 +66,7 @@ pub fn run(trainer: &mut Trainer<'_>, val: &[Sample], opts: &RunOptions) -> Resu
             trainer.save_checkpoint()?;
         }
         if stopping {
+            write_stream_stats(trainer)?;
             return Err(TrainError::Stopped { step: done });
         }
         if let Some(pb) = &bar {
@@ -78,6 +79,7 @@ pub fn run(trainer: &mut Trainer<'_>, val: &[Sample], opts: &RunOptions) -> Resu
     if trainer.steps_done() == steps {
         trainer.save_weights()?;
     }
+    write_stream_stats(trainer)?;
     let summary = TrainSummary::of(trainer, end.saturating_sub(start), seen, t0.elapsed().as_secs_f64(), last_loss);
     trainer.run_dir().write_summary(&summary)?;
     Ok(summary)
@@ -101,6 +103,14 @@ impl TrainSummary {
             val_curve: history.val.clone(),
         }
     }
+}
+
+/// For a streamed run, RUNDIR/data_stats.json ([`super::RunDir::data_stats`]).
+fn write_stream_stats(trainer: &Trainer<'_>) -> Result<()> {
+    if trainer.stream_stats().is_empty() {
+        return Ok(());
+    }
+    trainer.run_dir().write_data_stats(trainer.steps_done(), trainer.stream_stats())
 }
 
 /// Records the loss of step `s` in the run's history and its log line (loss terms, loss,

@@ -65,6 +65,12 @@ impl RunDir {
         self.dir.join("summary.json")
     }
 
+    /// `data_stats.json`: for a streamed run, what each dataset's stream read, left out,
+    /// skipped (with why) and filtered.
+    pub fn data_stats(&self) -> PathBuf {
+        self.dir.join("data_stats.json")
+    }
+
     /// Whether there is a resume state to continue from.
     pub fn has_resume_state(&self) -> bool {
         self.last().is_file()
@@ -129,6 +135,13 @@ impl RunDir {
     pub(crate) fn write_summary(&self, summary: &TrainSummary) -> Result<()> {
         let text = serde_json::to_string_pretty(summary).map_err(|e| TrainError::Io { path: self.summary(), message: e.to_string() })?;
         outfile::write(self.summary(), text)?;
+        Ok(())
+    }
+
+    pub(crate) fn write_data_stats(&self, step: usize, stats: &[data::mixture::SourceStats]) -> Result<()> {
+        let value = serde_json::json!({"step": step, "datasets": stats});
+        let text = serde_json::to_string_pretty(&value).map_err(|e| TrainError::Io { path: self.data_stats(), message: e.to_string() })? + "\n";
+        outfile::write(self.data_stats(), text)?;
         Ok(())
     }
 }
