@@ -211,6 +211,29 @@ impl EvalFile {
         self.hands.is_empty()
     }
 
+    /// The npz file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The image of entry `i` (the image folder joined with its `imgname`).
+    pub fn image_path(&self, i: usize) -> PathBuf {
+        self.images.join(&self.imgname[i])
+    }
+
+    /// Whether entry `i` is a right hand (`right` absent counts as right, as the official code).
+    pub fn is_right(&self, i: usize) -> bool {
+        self.hands[i].right != 0.0
+    }
+
+    /// The unexpanded box side of entry `i` in pixels, `max(scale) · 200` in f32: what
+    /// HaMeR's PCK divides `box_size` by to get the box expansion factor
+    /// (`box_size / (_scale · 200).max()`), i.e. the box a PCK threshold is a fraction of.
+    pub fn unexpanded_box_size(&self, i: usize) -> f32 {
+        let s = self.hands[i].scale;
+        (if s[0] > s[1] { s[0] } else { s[1] }) * 200.0
+    }
+
     /// The box side of entry `i` for `rescale_factor` (see the module docs).
     pub fn box_size(&self, i: usize, rescale_factor: f32) -> f32 {
         let h = &self.hands[i];
@@ -228,7 +251,7 @@ impl EvalFile {
     /// # Errors
     /// [`EvalFileError::Image`] when the image cannot be read or the box is empty.
     pub fn item(&self, i: usize, rescale_factor: f32) -> Result<TarItem, EvalFileError> {
-        let image_path = self.images.join(&self.imgname[i]);
+        let image_path = self.image_path(i);
         let fail = |reason: String| EvalFileError::Image { path: self.path.clone(), index: i, image: image_path.clone(), reason };
         let image = image::open(&image_path).map_err(|e| fail(e.to_string()))?;
         let image = crate::preprocess::to_rgb8_like_opencv(image);

@@ -16,6 +16,8 @@
 //!   [`output::RunSummary`] per run), typed, versioned and documented field by field.
 //! * [`evaluate`]: scoring a model on labelled samples (the paper's metrics via
 //!   `crates/metrics`) and the mean-pose baseline with its mean parameters.
+//! * [`evaluate_npz`]: HaMeR's own evaluation files (`hamer_evaluation_data/*.npz`): the
+//!   model run batch by batch, HInt's PCK, FreiHAND's and HO3D's submission files.
 //! * [`train`]: the trainer (objectives, schedules, the training presets, the shipped
 //!   backbones, resumable runs in a run folder, 2D keypoint pretraining).
 //!
@@ -23,6 +25,7 @@
 
 pub mod checkpoint;
 pub mod evaluate;
+pub mod evaluate_npz;
 pub mod inference;
 pub mod landmark_fit;
 pub mod model;
