@@ -10,6 +10,8 @@
 //! - `test`: `setup` when needed, then the whole workspace's tests.
 //! - `ablate`: the paper's data/model ablation grid (`setup` when needed).
 //! - `bench-detect` (`bench_detect.rs`): the hand detector against the `mediapipe` package.
+//! - `eval-paper` (`eval_paper.rs`): the paper's Tables 1-3 for a checkpoint on HaMeR's
+//!   evaluation files, through `hamer evaluate`, with the paper's HaMeR numbers beside ours.
 //! - `convert-vitpose` (`convert.rs`): HaMeR's ViTPose-H starting backbone to a
 //!   `backbone_init` file.
 //! - `convert-checkpoint` (`convert.rs`): an official HaMeR release to this workspace's
@@ -26,6 +28,7 @@
 mod ablate;
 mod bench_detect;
 mod convert;
+mod eval_paper;
 mod models;
 mod node;
 mod setup;
@@ -47,6 +50,9 @@ tasks:
   ablate [ARGS]     run the data/model ablation grid (see `cargo xtask ablate --help`)
   bench-detect [--runs N] [--images DIR]
                     time hand detection + landmark fit against the mediapipe Python package
+  eval-paper --checkpoint FILE --data hamer_evaluation_data/ --images NAME=DIR ... --out DIR
+                    the paper's Tables 1-3 (FreiHAND, HO3Dv2, HInt) for a checkpoint, beside
+                    the paper's HaMeR numbers (see `cargo xtask eval-paper --help`)
   convert-checkpoint --ckpt hamer.ckpt --config model_config.yaml --out DIR
   convert-vitpose --pth vitpose_backbone.pth --out vitpose_backbone.safetensors
                     official HaMeR release -> safetensors checkpoint + config.json
@@ -71,6 +77,7 @@ fn run() -> Result<()> {
         Some("test") => test::run(&rest),
         Some("ablate") => ablate::run(&rest),
         Some("bench-detect") => bench_detect::run(&rest),
+        Some("eval-paper") => eval_paper::run(&rest),
         Some("convert-checkpoint") => convert::run(&rest),
         Some("convert-vitpose") => convert::run_vitpose(&rest),
         Some("-h" | "--help" | "help") | None => {

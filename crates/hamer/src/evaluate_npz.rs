@@ -70,6 +70,64 @@ pub const CONFIDENCE_MIN: f32 = 0.5;
 pub const HO3D_FROM_OPENPOSE: [usize; NUM_KEYPOINTS] =
     [0, 5, 6, 7, 9, 10, 11, 17, 18, 19, 13, 14, 15, 1, 2, 3, 4, 8, 12, 16, 20];
 
+/// The benchmark server a prediction file is written for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Submission {
+    /// FreiHAND's ([`freihand_json`]).
+    Freihand,
+    /// HO3D's ([`ho3d_json`]).
+    Ho3d,
+}
+
+impl Submission {
+    /// The prediction file's text for `predictions`.
+    pub fn json(self, predictions: &[NpzPrediction]) -> String {
+        match self {
+            Submission::Freihand => freihand_json(predictions),
+            Submission::Ho3d => ho3d_json(predictions),
+        }
+    }
+}
+
+/// One of the paper's evaluation sets, as HaMeR's `hamer/configs/datasets_eval.yaml` and
+/// `eval.py` define it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EvalSet {
+    /// The dataset's name in `eval.py` (`FREIHAND-VAL`, `NEWDAYS-TEST-VIS`, ...).
+    pub name: &'static str,
+    /// The npz file's name in `hamer_evaluation_data/`.
+    pub file: &'static str,
+    /// The crop's rescale factor.
+    pub rescale_factor: f32,
+    /// The server the predictions go to; `None` for the sets scored here (HInt's PCK).
+    pub submission: Option<Submission>,
+}
+
+const fn hint_set(name: &'static str, file: &'static str) -> EvalSet {
+    EvalSet { name, file, rescale_factor: 2.0, submission: None }
+}
+
+/// The paper's evaluation sets, in `eval.py`'s default order.
+pub const EVAL_SETS: [EvalSet; 11] = [
+    EvalSet { name: "FREIHAND-VAL", file: "freihand_val.npz", rescale_factor: -1.0, submission: Some(Submission::Freihand) },
+    EvalSet { name: "HO3D-VAL", file: "ho3d_val.npz", rescale_factor: -1.0, submission: Some(Submission::Ho3d) },
+    hint_set("NEWDAYS-TEST-ALL", "TEST_newdays_img_all.npz"),
+    hint_set("NEWDAYS-TEST-VIS", "TEST_newdays_img_vis.npz"),
+    hint_set("NEWDAYS-TEST-OCC", "TEST_newdays_img_occ.npz"),
+    hint_set("EPICK-TEST-ALL", "TEST_epick_img_all.npz"),
+    hint_set("EPICK-TEST-VIS", "TEST_epick_img_vis.npz"),
+    hint_set("EPICK-TEST-OCC", "TEST_epick_img_occ.npz"),
+    hint_set("EGO4D-TEST-ALL", "TEST_ego4d_img_all.npz"),
+    hint_set("EGO4D-TEST-VIS", "TEST_ego4d_img_vis.npz"),
+    hint_set("EGO4D-TEST-OCC", "TEST_ego4d_img_occ.npz"),
+];
+
+/// The paper's set whose npz file is called `file_name` (case-insensitive).
+pub fn eval_set(file_name: &str) -> Option<&'static EvalSet> {
+    EVAL_SETS.iter().find(|s| s.file.eq_ignore_ascii_case(file_name))
+}
+
 /// Errors of an evaluation on an npz file.
 #[derive(Debug, thiserror::Error)]
 pub enum NpzEvalError {
@@ -580,6 +638,18 @@ mod tests {
         // Channel 2, block (1, 1): 42, 43, 46, 47.
         assert_eq!(out[2 * 4 + 3], 44.5);
         assert_eq!(downsample(&img, side, 1), img);
+    }
+
+    #[test]
+    fn the_papers_sets_are_found_by_file_name() {
+        let fh = eval_set("FreiHAND_val.npz").unwrap();
+        assert_eq!((fh.name, fh.rescale_factor, fh.submission), ("FREIHAND-VAL", -1.0, Some(Submission::Freihand)));
+        let ho = eval_set("ho3d_val.npz").unwrap();
+        assert_eq!((ho.rescale_factor, ho.submission), (-1.0, Some(Submission::Ho3d)));
+        let occ = eval_set("TEST_ego4d_img_occ.npz").unwrap();
+        assert_eq!((occ.name, occ.rescale_factor, occ.submission), ("EGO4D-TEST-OCC", 2.0, None));
+        assert!(eval_set("eval.npz").is_none());
+        assert_eq!(EVAL_SETS.iter().filter(|s| s.submission.is_none()).count(), 9);
     }
 
     #[test]

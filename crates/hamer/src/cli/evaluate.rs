@@ -10,6 +10,8 @@ use hamer::checkpoint;
 use data::synth::HandModels;
 use metrics::report::MetricsReport;
 use hamer::evaluate::{evaluate, mean_pose_model, EvalOptions};
+use hamer::evaluate_npz::{self, NpzOptions, Submission};
+use data::hamer_eval::EvalFile;
 use hamer::model::Config;
 use hamer::train::{subset, RunDir, Subset, TrainConfig};
 use serde::Serialize;
@@ -34,9 +36,29 @@ use super::datasets::{DataSpec, Purpose};
 /// it the config stored in the checkpoint is used, and the baseline reads
 /// config.toml beside the checkpoint. Writes OUT.json (every metric, per row) and
 /// OUT.csv (the table), atomically, after every dataset has been scored.
+///
+/// HaMeR's own evaluation files: `--dataset hamer-npz:FILE,IMAGES[,rf=R][,preds=P][,name=N]`
+/// runs the checkpoint on `hamer_evaluation_data/*.npz` (cropped as the official loader
+/// does, at rescale factor R: 2 for HInt, -1 for the 192:256-expanded box of FreiHAND and
+/// HO3D) and adds a row named N with PCK@0.05/0.1/0.15 in the pck_all columns (HaMeR's
+/// kpAvg PCK of the keypoints with confidence > 0.5, thresholds in units of the unexpanded
+/// box; null where the file has no 2D labels). P = freihand or ho3d also writes the
+/// benchmark server's prediction file OUT.<n>.json (n = N in lower case): `[xyz_list,
+/// verts_list]`, 21x3 and 778x3 per entry in file order, metres, model frame; ho3d in HO3D's
+/// joint order with y and z negated (OpenGL axes); P = none writes none. For the paper's
+/// file names (datasets_eval.yaml) N, R and P default to eval.py's: freihand_val.npz →
+/// FREIHAND-VAL, -1, freihand; ho3d_val.npz → HO3D-VAL, -1, ho3d;
+/// TEST_newdays_img_vis.npz → NEWDAYS-TEST-VIS, 2, none (and so on for epick, ego4d and
+/// all/vis/occ: the paper's Visible and Occluded numbers are the pck_all of the _vis and
+/// _occ files). Other files: N = the file stem, R = -1 and P = freihand when the name
+/// contains "freihand", R = -1 and P = ho3d when it contains "ho3d", else R = 2 and
+/// P = none. --rescale-factor does not apply to these files. With --skip-missing, entries
+/// whose image is missing or unreadable are skipped and counted (OUT.json's `npz` section
+/// lists them); a set with a prediction file may not skip any (the servers need every
+/// entry). Prediction files are written for the checkpoint only, not the baseline.
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Examples:\n  hamer evaluate --checkpoint runs/micro/model.safetensors --dataset data/studio_test \\\n      --dataset data/ego_test --out results/micro\n  hamer evaluate --checkpoint runs/vit/model.safetensors --dataset freihand:FreiHAND_pub_v2_eval \\\n      --baseline-mean-pose --train-data data/train --out results/vit"
+    after_help = "Examples:\n  hamer evaluate --checkpoint runs/micro/model.safetensors --dataset data/studio_test \\\n      --dataset data/ego_test --out results/micro\n  hamer evaluate --checkpoint runs/vit/model.safetensors --dataset freihand:FreiHAND_pub_v2_eval \\\n      --baseline-mean-pose --train-data data/train --out results/vit\n  hamer evaluate --checkpoint hamer.safetensors --out results/hint \\\n      --dataset hamer-npz:hamer_evaluation_data/TEST_newdays_img_all.npz,HInt/TEST_newdays_img \\\n      --dataset hamer-npz:hamer_evaluation_data/freihand_val.npz,FreiHAND_pub_v2_eval/evaluation/rgb"
 )]
 pub struct EvaluateArgs {
     /// Checkpoint (safetensors), e.g. RUNDIR/model.safetensors.
@@ -45,7 +67,8 @@ pub struct EvaluateArgs {
     /// A run's config.toml, a model config (JSON) or a model preset.
     #[arg(long, value_name = "FILE|PRESET")]
     config: Option<String>,
-    /// Dataset to score (repeat for several): a dataset folder or READER:PATH.
+    /// Dataset to score (repeat for several): a dataset folder, READER:PATH or
+    /// hamer-npz:FILE,IMAGES[,rf=R][,preds=freihand|ho3d|none][,name=N].
     #[arg(long = "dataset", value_name = "DATASET", required = true)]
     datasets: Vec<String>,
     /// Output path without extension: writes OUT.json and OUT.csv.
@@ -120,6 +143,91 @@ struct Results {
     /// Column order of `pck_*`.
     pck_thresholds: [f64; 3],
     rows: Vec<Row>,
+    /// HaMeR's evaluation files scored (absent when none).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    npz: Vec<NpzInfo>,
+}
+
+/// What a `hamer-npz:` dataset was and what it gave.
+#[derive(Debug, Serialize)]
+struct NpzInfo {
+    name: String,
+    file: PathBuf,
+    images: PathBuf,
+    rescale_factor: f32,
+    entries: usize,
+    evaluated: usize,
+    /// Keypoints with confidence > 0.5 (what PCK counts).
+    annotated_keypoints: usize,
+    predictions_file: Option<PathBuf>,
+    submission: Option<Submission>,
+    skipped: Vec<evaluate_npz::Skipped>,
+}
+
+/// A parsed `hamer-npz:FILE,IMAGES[,rf=R][,preds=P][,name=N]` argument.
+#[derive(Debug, Clone, PartialEq)]
+struct NpzSpec {
+    file: PathBuf,
+    images: PathBuf,
+    rescale_factor: f32,
+    submission: Option<Submission>,
+    name: String,
+}
+
+impl NpzSpec {
+    /// Parses what follows `hamer-npz:` (see the command's help for the defaults).
+    fn parse(spec: &str) -> anyhow::Result<Self> {
+        let mut parts = spec.split(',');
+        let (Some(file), Some(images)) = (parts.next().filter(|s| !s.is_empty()), parts.next().filter(|s| !s.is_empty())) else {
+            bail!("hamer-npz:{spec}: expected hamer-npz:FILE,IMAGES[,rf=R][,preds=freihand|ho3d|none][,name=N]");
+        };
+        let file = PathBuf::from(file);
+        let file_name = file.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+        let lower = file_name.to_ascii_lowercase();
+        let (mut name, mut rescale_factor, mut submission) = match evaluate_npz::eval_set(&file_name) {
+            Some(set) => (set.name.to_string(), set.rescale_factor, set.submission),
+            None => {
+                let stem = file.file_stem().and_then(|n| n.to_str()).unwrap_or("npz").to_string();
+                if lower.contains("freihand") {
+                    (stem, -1.0, Some(Submission::Freihand))
+                } else if lower.contains("ho3d") {
+                    (stem, -1.0, Some(Submission::Ho3d))
+                } else {
+                    (stem, 2.0, None)
+                }
+            }
+        };
+        for option in parts {
+            match option.split_once('=') {
+                Some(("rf", v)) => {
+                    rescale_factor = v.parse().map_err(|_| anyhow::anyhow!("hamer-npz:{spec}: rf={v} is not a number"))?;
+                    evaluate_npz::check_rescale_factor(rescale_factor).with_context(|| format!("hamer-npz:{spec}"))?;
+                }
+                Some(("preds", v)) => {
+                    submission = match v {
+                        "freihand" => Some(Submission::Freihand),
+                        "ho3d" => Some(Submission::Ho3d),
+                        "none" => None,
+                        other => bail!("hamer-npz:{spec}: preds={other} (expected freihand, ho3d or none)"),
+                    }
+                }
+                Some(("name", v)) => {
+                    if v.is_empty() || !v.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
+                        bail!("hamer-npz:{spec}: name={v} (letters, digits, '-', '_' and '.' only: it names a file)");
+                    }
+                    name = v.to_string();
+                }
+                _ => bail!("hamer-npz:{spec}: unknown option `{option}` (expected rf=R, preds=freihand|ho3d|none or name=N)"),
+            }
+        }
+        Ok(NpzSpec { file, images: PathBuf::from(images), rescale_factor, submission, name })
+    }
+}
+
+/// A `hamer-npz:` dataset, read and checked.
+struct NpzSet {
+    spec: NpzSpec,
+    file: EvalFile,
 }
 
 const CSV_HEADER: &str = "model,dataset,samples,pck_all_0.05,pck_all_0.1,pck_all_0.15,pck_visible_0.05,pck_visible_0.1,pck_visible_0.15,pck_occluded_0.05,pck_occluded_0.1,pck_occluded_0.15,pa_mpjpe_mm,pa_mpvpe_mm,f5,f15,mpjpe_rootrel_mm";
@@ -174,6 +282,79 @@ fn output_paths(out: &Path) -> (PathBuf, PathBuf) {
         PathBuf::from(s)
     };
     (with(".json"), with(".csv"))
+}
+
+/// `OUT` → `OUT.<name in lower case>.json`, beside OUT.json.
+fn predictions_path(out: &Path, name: &str) -> PathBuf {
+    let (json, _) = output_paths(out);
+    let mut s = json.with_extension("").into_os_string();
+    s.push(format!(".{}.json", name.to_ascii_lowercase()));
+    PathBuf::from(s)
+}
+
+/// Scores one model on every `hamer-npz:` set; the prediction files' texts when
+/// `submissions`.
+fn score_npz(
+    model: &hamer::model::Hamer,
+    label: &str,
+    sets: &[NpzSet],
+    batch_size: usize,
+    skip_missing: bool,
+    submissions: bool,
+) -> anyhow::Result<(Vec<Row>, Vec<(NpzInfo, Option<String>)>)> {
+    let mut rows = Vec::with_capacity(sets.len());
+    let mut infos = Vec::with_capacity(sets.len());
+    for set in sets {
+        let t0 = std::time::Instant::now();
+        let spec = &set.spec;
+        let opts = NpzOptions { batch_size, rescale_factor: spec.rescale_factor, skip_missing };
+        let run = evaluate_npz::predict(model, &set.file, &opts).with_context(|| format!("evaluating {label} on {}", spec.name))?;
+        if spec.submission.is_some() && !run.skipped.is_empty() {
+            bail!(
+                "{}: {} of {} entries skipped (first: entry {}: {}); the {} prediction file needs every entry",
+                spec.name,
+                run.skipped.len(),
+                set.file.len(),
+                run.skipped[0].index,
+                run.skipped[0].reason,
+                spec.name
+            );
+        }
+        let score = evaluate_npz::score_pck(&run.predictions, &run.labels).with_context(|| format!("scoring {label} on {}", spec.name))?;
+        let mut report = MetricsReport::default();
+        report.pck.all = score.pck.clone();
+        let row = Row::new(label, &spec.name, score.samples, report);
+        let pct = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.1}", 100.0 * x));
+        eprintln!(
+            "{label} on {} ({} of {} entries, {} skipped, {:.1} s): PCK {} / {} / {}",
+            spec.name,
+            score.samples,
+            set.file.len(),
+            run.skipped.len(),
+            t0.elapsed().as_secs_f64(),
+            pct(row.pck_all[0]),
+            pct(row.pck_all[1]),
+            pct(row.pck_all[2])
+        );
+        rows.push(row);
+        let json = spec.submission.filter(|_| submissions).map(|s| s.json(&run.predictions));
+        infos.push((
+            NpzInfo {
+                name: spec.name.clone(),
+                file: spec.file.clone(),
+                images: spec.images.clone(),
+                rescale_factor: spec.rescale_factor,
+                entries: set.file.len(),
+                evaluated: score.samples,
+                annotated_keypoints: score.annotated,
+                predictions_file: None,
+                submission: spec.submission,
+                skipped: run.skipped,
+            },
+            json,
+        ));
+    }
+    Ok((rows, infos))
 }
 
 /// What `--config` gave.
@@ -243,7 +424,31 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
 
     // Read and check every input before anything is computed or written.
     let mut data = Vec::with_capacity(args.datasets.len());
+    let mut npz_sets: Vec<NpzSet> = Vec::new();
     for arg in &args.datasets {
+        // HaMeR's evaluation files are read here, not by the shared dataset readers: their
+        // entries are cropped by the official loader's rules and scored by eval.py's.
+        if let Some(rest) = arg.strip_prefix("hamer-npz:") {
+            let spec = NpzSpec::parse(rest)?;
+            let file = EvalFile::open(&spec.file, &spec.images).with_context(|| format!("loading evaluation dataset {arg}"))?;
+            let (_, skipped) = evaluate_npz::check_images(&file, args.skip_missing).with_context(|| format!("loading evaluation dataset {arg}"))?;
+            if spec.submission.is_some() && !skipped.is_empty() {
+                bail!(
+                    "loading evaluation dataset {arg}: {} of {} images missing (first: entry {}: {}); the {} prediction file needs every entry",
+                    skipped.len(),
+                    file.len(),
+                    skipped[0].index,
+                    skipped[0].reason,
+                    spec.name
+                );
+            }
+            let taken = data.iter().map(|(n, _): &(String, _)| n.as_str()).chain(npz_sets.iter().map(|s| s.spec.name.as_str())).any(|n| n == spec.name);
+            if taken {
+                bail!("two datasets are named {}: pass name=N to one of them", spec.name);
+            }
+            npz_sets.push(NpzSet { spec, file });
+            continue;
+        }
         let spec = DataSpec::parse(arg)?;
         let samples = spec
             .load(Purpose::Evaluate, args.skip_missing, &hands_mean)
@@ -319,8 +524,21 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
 
     let label = args.checkpoint.display().to_string();
     let mut rows = score(&model, &label, &data, &opts)?;
+    let (npz_rows, npz_infos) = score_npz(&model, &label, &npz_sets, args.batch_size, args.skip_missing, true)?;
+    rows.extend(npz_rows);
     if let Some(b) = &baseline {
         rows.extend(score(b, "mean_pose", &data, &opts)?);
+        rows.extend(score_npz(b, "mean_pose", &npz_sets, args.batch_size, args.skip_missing, false)?.0);
+    }
+    let mut npz = Vec::with_capacity(npz_infos.len());
+    let mut prediction_files = Vec::new();
+    for (mut info, json) in npz_infos {
+        if let Some(json) = json {
+            let path = predictions_path(&args.out, &info.name);
+            info.predictions_file = Some(path.clone());
+            prediction_files.push((path, json));
+        }
+        npz.push(info);
     }
     let results = Results {
         checkpoint: label,
@@ -328,6 +546,7 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
         rescale_factor,
         pck_thresholds: [0.05, 0.1, 0.15],
         rows,
+        npz,
     };
     let (json_path, csv_path) = output_paths(&args.out);
     if let Some(dir) = json_path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -336,6 +555,10 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut json = serde_json::to_string_pretty(&results)?;
     json.push('\n');
     let table = csv(&results.rows);
+    for (path, text) in &prediction_files {
+        outfile::write(path, text)?;
+        println!("wrote predictions {}", path.display());
+    }
     outfile::write(&json_path, json)?;
     outfile::write(&csv_path, &table)?;
     print!("{table}");
@@ -359,6 +582,41 @@ mod tests {
         check("results", "results.json", "results.csv");
         check("r/tiny.json", "r/tiny.json", "r/tiny.csv");
         check("r/v1.2", "r/v1.2.json", "r/v1.2.csv");
+    }
+
+    #[test]
+    fn npz_specs_default_from_the_papers_file_names() {
+        let check = |arg: &str, name: &str, rf: f32, submission: Option<Submission>| {
+            let spec = NpzSpec::parse(arg).unwrap();
+            assert_eq!((spec.name.as_str(), spec.rescale_factor, spec.submission), (name, rf, submission), "{arg}");
+        };
+        check("d/freihand_val.npz,img", "FREIHAND-VAL", -1.0, Some(Submission::Freihand));
+        check("d/ho3d_val.npz,img", "HO3D-VAL", -1.0, Some(Submission::Ho3d));
+        check("d/TEST_newdays_img_vis.npz,img", "NEWDAYS-TEST-VIS", 2.0, None);
+        check("d/TEST_epick_img_occ.npz,img", "EPICK-TEST-OCC", 2.0, None);
+        check("d/my_freihand_subset.npz,img", "my_freihand_subset", -1.0, Some(Submission::Freihand));
+        check("d/eval.npz,img", "eval", 2.0, None);
+        check("d/eval.npz,img,rf=-1,preds=ho3d,name=tiny-ho3d", "tiny-ho3d", -1.0, Some(Submission::Ho3d));
+        check("d/freihand_val.npz,img,preds=none,rf=1.5", "FREIHAND-VAL", 1.5, None);
+        let spec = NpzSpec::parse("d/eval.npz,imgs").unwrap();
+        assert_eq!((spec.file, spec.images), (PathBuf::from("d/eval.npz"), PathBuf::from("imgs")));
+    }
+
+    #[test]
+    fn bad_npz_specs_name_what_is_wrong() {
+        let err = |arg: &str| format!("{:#}", NpzSpec::parse(arg).unwrap_err());
+        assert!(err("d/eval.npz").contains("expected hamer-npz:FILE,IMAGES"));
+        assert!(err("d/eval.npz,img,rf=0").contains("positive or -1"));
+        assert!(err("d/eval.npz,img,rf=two").contains("rf=two is not a number"));
+        assert!(err("d/eval.npz,img,preds=coco").contains("preds=coco"));
+        assert!(err("d/eval.npz,img,name=a/b").contains("name=a/b"));
+        assert!(err("d/eval.npz,img,scale=3").contains("unknown option `scale=3`"));
+    }
+
+    #[test]
+    fn prediction_files_sit_beside_the_table() {
+        assert_eq!(predictions_path(Path::new("r/hamer"), "FREIHAND-VAL"), PathBuf::from("r/hamer.freihand-val.json"));
+        assert_eq!(predictions_path(Path::new("r/hamer.json"), "HO3D-VAL"), PathBuf::from("r/hamer.ho3d-val.json"));
     }
 
     #[test]
