@@ -160,8 +160,13 @@ fn parse(args: &[String]) -> Result<Option<Args>> {
     Ok(Some(a))
 }
 
+/// Sets to run, each with its image folder.
+type Found = Vec<(EvalSet, PathBuf)>;
+/// Sets not run, each with why.
+type Skipped = Vec<(EvalSet, String)>;
+
 /// The sets to run (with their image folders) and those skipped (with why).
-fn find_sets(data: &Path, images: &BTreeMap<String, PathBuf>) -> (Vec<(EvalSet, PathBuf)>, Vec<(EvalSet, String)>) {
+fn find_sets(data: &Path, images: &BTreeMap<String, PathBuf>) -> (Found, Skipped) {
     let (mut found, mut skipped) = (Vec::new(), Vec::new());
     for set in EVAL_SETS {
         let npz = data.join(set.file);

@@ -292,6 +292,9 @@ fn predictions_path(out: &Path, name: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// Each `hamer-npz:` set's record and, when one is wanted, its prediction file's text.
+type NpzOutputs = Vec<(NpzInfo, Option<String>)>;
+
 /// Scores one model on every `hamer-npz:` set; the prediction files' texts when
 /// `submissions`.
 fn score_npz(
@@ -301,7 +304,7 @@ fn score_npz(
     batch_size: usize,
     skip_missing: bool,
     submissions: bool,
-) -> anyhow::Result<(Vec<Row>, Vec<(NpzInfo, Option<String>)>)> {
+) -> anyhow::Result<(Vec<Row>, NpzOutputs)> {
     let mut rows = Vec::with_capacity(sets.len());
     let mut infos = Vec::with_capacity(sets.len());
     for set in sets {
