@@ -52,6 +52,28 @@ pub struct Options {
     pub stop: Option<Arc<std::sync::atomic::AtomicBool>>,
     /// HaMeR's released training data (`--data`), in place of the synthetic training set.
     pub real: Option<RealData>,
+    /// Seeds per cell (`--seeds`): seed index `s` trains with the preset's seed + `s`.
+    pub seeds: usize,
+    /// Devices the cells' processes are placed on, one cell per device at a time
+    /// (`--devices`); empty: `device`, with the preset's `cell_processes`.
+    pub devices: Vec<Device>,
+}
+
+/// Where a cell of seed index `seed` is, and what it is called: seed 0 keeps the names a
+/// one-seed grid has always used (its cached cells are re-used).
+fn cell_slug(k: usize, seed: usize) -> String {
+    match seed {
+        0 => slug(ROWS[k].0),
+        s => format!("{}_seed{s}", slug(ROWS[k].0)),
+    }
+}
+
+/// `cell 2/4 + large data` (and ` seed S` for seed indices above 0).
+fn cell_label(k: usize, seed: usize) -> String {
+    match seed {
+        0 => format!("cell {}/4 {}", k + 1, ROWS[k].0),
+        s => format!("cell {}/4 {} seed {s}", k + 1, ROWS[k].0),
+    }
 }
 
 /// The paper's own training data for the cells (`ablate --data ROOT[,MIX.toml]`): HaMeR's
@@ -471,17 +493,20 @@ struct Cell {
     /// With HaMeR's data: the mixture at the cell's fraction.
     mixture: Option<data::mixture::Mixture>,
     hash: String,
+    /// The seed index (0-based; the config's seed is the preset's plus it).
+    seed: usize,
 }
 
 /// Cell `k` (0-based, in [`ROWS`] order): its family's training preset starting from the
 /// family's pretrained backbone, on its data scale's subset of the `train_count` samples.
-fn cell_config(p: &Preset, real: Option<&RealData>, pre: &Pretrained, k: usize) -> Result<Cell> {
+fn cell_config(p: &Preset, real: Option<&RealData>, pre: &Pretrained, k: usize, seed: usize) -> Result<Cell> {
     let (_, family, scale) = ROWS[k];
     let fraction = match scale {
         Scale::Small => p.small_fraction,
         Scale::Large => 1.0,
     };
     let mut config = p.cells.get(family).clone();
+    config.seed += seed as u64;
     config.backbone_init = pre.weights.iter().find(|(f, _)| *f == family).map(|(_, init)| init.clone());
     let mixture = real.map(|r| data::mixture::Mixture { fraction, ..r.mixture.clone() });
     let subset = match &mixture {
@@ -502,7 +527,7 @@ fn cell_config(p: &Preset, real: Option<&RealData>, pre: &Pretrained, k: usize) 
         None => store::config_hash(&(&identity, &init_digest, &record))?,
         Some(pin) => store::config_hash(&(&identity, &init_digest, &record, pin.to_string()))?,
     };
-    Ok(Cell { config, fraction, subset, mixture, hash })
+    Ok(Cell { config, fraction, subset, mixture, hash, seed })
 }
 
 /// The line that announces cell `k`.
@@ -512,9 +537,8 @@ fn cell_banner(p: &Preset, k: usize, cell: &Cell, resuming: bool) -> String {
         None => format!("{} samples", cell.subset.of()),
     };
     format!(
-        "cell {}/4 {}: {} on {:.0} % of {of}, {} steps{}",
-        k + 1,
-        ROWS[k].0,
+        "{}: {} on {:.0} % of {of}, {} steps{}",
+        cell_label(k, cell.seed),
         backbone_name(backbone_of(p, ROWS[k].1)),
         100.0 * cell.fraction,
         cell.config.schedule.steps,
@@ -544,7 +568,8 @@ fn train_cell(opts: &Options, inp: &Inputs, k: usize, cell: &Cell, stage: &Stage
         Some(m) => TrainData::mixture(m.clone(), cfg.seed, cfg.rescale_factor)?,
         None => TrainData::new(inp.train_set.clone(), cell.subset.clone()),
     };
-    let summary = train_run(opts, cfg.clone(), &inp.hands, data, &stage.run, &inp.val, opts.stop.clone()).with_context(|| format!("training cell {row}"))?;
+    let label = cell_label(k, cell.seed);
+    let summary = train_run(opts, cfg.clone(), &inp.hands, data, &stage.run, &inp.val, opts.stop.clone()).with_context(|| format!("training {label}"))?;
     let model = hamer::checkpoint::load(&stage.run.model(), None, inp.hands.right(), opts.device)?;
     let (wild, studio, hits) = score(&model, row, &backbone, cell.fraction, &inp.tests, &eval_options())?;
     let result = CellResult {
@@ -562,7 +587,7 @@ fn train_cell(opts: &Options, inp: &Inputs, k: usize, cell: &Cell, stage: &Stage
     let curves = Curves { label: row.to_string(), loss: summary.loss_curve.clone(), val_pck: summary.val_curve.clone() };
     let body = CellBody { result, curves, hits, tests: inp.tests_hash.clone() };
     stage.finish(cell.hash.clone(), body.clone())?;
-    say(format!("cell {}/4 {row}: done in {:.1} s, {:.1} samples/s", k + 1, body.result.wall_clock_s, summary.samples_per_s));
+    say(format!("{label}: done in {:.1} s, {:.1} samples/s", body.result.wall_clock_s, summary.samples_per_s));
     Ok(body)
 }
 
@@ -570,16 +595,16 @@ fn train_cell(opts: &Options, inp: &Inputs, k: usize, cell: &Cell, stage: &Stage
 /// trains and scores cell `k` (0-based) with `threads` libtorch threads, continuing
 /// from its last checkpoint when there is one. The grid's process has made the
 /// datasets and the pretraining and cleared stale cell folders; this one re-uses them.
-pub fn run_cell(opts: &Options, k: usize, threads: usize) -> Result<()> {
+pub fn run_cell(opts: &Options, k: usize, seed: usize, threads: usize) -> Result<()> {
     anyhow::ensure!(k < ROWS.len(), "--cell {k}: the grid has cells 0 to {}", ROWS.len() - 1);
     tch::set_num_threads(threads.max(1) as i32);
     let opts = Options { resume: true, stop: stop_with_parent(), ..opts.clone() };
     let shipped = shipped_records(&opts.preset)?;
     let inp = inputs(&opts, shipped)?;
-    let cell = cell_config(&opts.preset, opts.real.as_ref(), &inp.pre, k)?;
-    let stage = Stage::<CellBody>::open(&opts, &slug(ROWS[k].0), &cell.hash)?;
+    let cell = cell_config(&opts.preset, opts.real.as_ref(), &inp.pre, k, seed)?;
+    let stage = Stage::<CellBody>::open(&opts, &cell_slug(k, seed), &cell.hash)?;
     if stage.finished.is_some() {
-        say(format!("cell {}/4 {}: finished earlier", k + 1, ROWS[k].0));
+        say(format!("{}: finished earlier", cell_label(k, seed)));
         return Ok(());
     }
     say(cell_banner(&opts.preset, k, &cell, stage.resuming));
@@ -617,9 +642,112 @@ fn device_arg(device: Device) -> String {
     }
 }
 
+/// The `--data`, `--vitpose` and `--resnet-init` arguments of `opts`, for the processes and
+/// scripts that run its cells.
+fn data_args(opts: &Options) -> Vec<std::ffi::OsString> {
+    let mut out = Vec::new();
+    if let Some(real) = &opts.real {
+        out.push("--data".into());
+        out.push(real.spec.clone().into());
+        for (flag, init) in [("--vitpose", &real.inits.vit), ("--resnet-init", &real.inits.resnet)] {
+            if let Some(BackboneInit::File(path)) = init {
+                out.push(flag.into());
+                out.push(path.clone().into_os_string());
+            }
+        }
+    }
+    out
+}
+
+/// `ablate --prepare-only`: the datasets and the backbones' starting weights (pretraining
+/// runs, cached like the cells), what every cell re-uses; run once before a cluster's
+/// tasks train the cells.
+pub fn prepare(opts: &Options) -> Result<()> {
+    let shipped = shipped_records(&opts.preset)?;
+    inputs(opts, shipped)?;
+    say(format!("prepared {} (datasets and backbones for every cell)", opts.out.display()));
+    Ok(())
+}
+
+/// A shell word: quoted unless it is made of safe characters.
+fn sh_word(w: &std::ffi::OsStr) -> String {
+    let t = w.to_string_lossy();
+    if !t.is_empty() && t.chars().all(|c| c.is_ascii_alphanumeric() || "/._-=:,+@%".contains(c)) {
+        t.into_owned()
+    } else {
+        format!("'{}'", t.replace('\'', "'\\''"))
+    }
+}
+
+/// `ablate --launcher slurm`: the one sbatch array script that trains the grid on a Slurm
+/// cluster, one task per cell and seed (`4 x seeds` tasks, task `i` = cell `i % 4`, seed
+/// index `i / 4`), every task with the same `OUT` on shared storage. Each task first makes
+/// the datasets and backbones under `flock` (the first task does the work, the others find
+/// it cached), then runs `ablate --cell K --seed S`; task 0 submits the collecting job,
+/// `afterok` on the whole array, which runs this script with `collect`: the grid with
+/// `--resume`, re-using every finished cell and writing the report. `ablate` is the program
+/// path `exe`, `device` the tasks' `--device` (a GPU is requested for `cuda`/`gpu` ones).
+pub fn slurm_script(opts: &Options, device: &str, exe: &Path, script: &Path) -> String {
+    let seeds = opts.seeds.max(1);
+    let tasks = ROWS.len() * seeds;
+    let mut args: Vec<std::ffi::OsString> = vec!["--preset".into(), opts.preset_source.clone().into(), "--out".into(), opts.out.clone().into_os_string(), "--device".into(), device.into(), "--quiet".into()];
+    args.extend(data_args(opts));
+    let args = args.iter().map(|a| sh_word(a)).collect::<Vec<_>>().join(" ");
+    let out = sh_word(opts.out.as_os_str());
+    let gpu = if device.starts_with("cuda") || device == "gpu" { "#SBATCH --gres=gpu:1\n" } else { "" };
+    let name = format!("hamer-ablate-{}", slug(&opts.preset.name));
+    format!(
+        "#!/bin/bash\n\
+         # The ablation grid of preset `{preset}` on Slurm: {tasks} tasks (4 cells x {seeds} seeds), written by\n\
+         # `ablate --launcher slurm`. Submit with `sbatch {script}`; the report is written by the job\n\
+         # that task 0 submits (`bash {script} collect`, after every task has succeeded).\n\
+         #SBATCH --job-name={name}\n\
+         #SBATCH --array=0-{last}\n\
+         #SBATCH --output={out}/logs/slurm-%A_%a.log\n\
+         {gpu}\
+         set -euo pipefail\n\
+         ABLATE={exe}\n\
+         ARGS=({args})\n\
+         mkdir -p {out}/logs\n\
+         if [ \"${{1:-}}\" = collect ]; then\n\
+         \x20 exec \"$ABLATE\" \"${{ARGS[@]}}\" --seeds {seeds} --resume\n\
+         fi\n\
+         TASK=\"${{SLURM_ARRAY_TASK_ID:?run this script with sbatch, or set SLURM_ARRAY_TASK_ID}}\"\n\
+         CELL=$((TASK % 4))\n\
+         SEED=$((TASK / 4))\n\
+         if [ \"$TASK\" = 0 ] && [ -n \"${{SLURM_ARRAY_JOB_ID:-}}\" ] && command -v sbatch >/dev/null; then\n\
+         \x20 sbatch --dependency=afterok:\"$SLURM_ARRAY_JOB_ID\" --job-name={name}-report --output={out}/logs/slurm-report-%j.log --wrap \"bash {script} collect\"\n\
+         fi\n\
+         # Datasets and backbones: made once, by whichever task takes the lock first.\n\
+         flock {out}/.prepare.lock \"$ABLATE\" \"${{ARGS[@]}}\" --resume --prepare-only\n\
+         \"$ABLATE\" \"${{ARGS[@]}}\" --cell \"$CELL\" --seed \"$SEED\" --threads \"${{SLURM_CPUS_PER_TASK:-1}}\"\n",
+        preset = opts.preset.name,
+        script = sh_word(script.as_os_str()),
+        last = tasks - 1,
+        exe = sh_word(exe.as_os_str()),
+    )
+}
+
+/// Writes [`slurm_script`] to `OUT/ablate.sbatch` (atomically) and returns its path.
+///
+/// # Errors
+/// The folder or file cannot be written, or this program's path cannot be found.
+pub fn write_slurm_script(opts: &Options, device: &str) -> Result<PathBuf> {
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let out = std::fs::canonicalize(&opts.out).with_context(|| format!("resolving {}", opts.out.display()))?;
+    let opts = Options { out: out.clone(), ..opts.clone() };
+    let exe = std::env::current_exe().context("finding the ablate program for the script")?;
+    let path = out.join("ablate.sbatch");
+    write_atomic(&path, &slurm_script(&opts, device, &exe, &path))?;
+    Ok(path)
+}
+
 /// One cell training in a child process.
 struct Child {
     k: usize,
+    seed: usize,
+    /// The device it was placed on (an index into `Options::devices`), when placed.
+    slot: Option<usize>,
     process: std::process::Child,
     log: PathBuf,
     metrics: PathBuf,
@@ -652,6 +780,8 @@ fn log_tail(path: &Path, lines: usize) -> String {
 struct Job {
     /// 0-based, in [`ROWS`] order.
     k: usize,
+    /// The seed index.
+    seed: usize,
     steps: u64,
     /// The run's `metrics.jsonl`, which the progress display follows.
     metrics: PathBuf,
@@ -665,7 +795,7 @@ struct Job {
 /// names the cell and quotes its log.
 fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
     let p = &opts.preset;
-    let n = p.cell_processes.min(pending.len()).max(1);
+    let n = if opts.devices.is_empty() { p.cell_processes } else { opts.devices.len() }.min(pending.len()).max(1);
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let threads = (cores / n).max(1);
     let exe = std::env::current_exe().context("finding the ablate program to start the cells with")?;
@@ -678,8 +808,11 @@ fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
     let mut failure: Option<anyhow::Error> = None;
     loop {
         while failure.is_none() && running.len() < n {
-            let Some(Job { k, steps, metrics, banner }) = queue.pop_front() else { break };
-            let log = logs.join(format!("{}.log", slug(ROWS[k].0)));
+            let Some(Job { k, seed, steps, metrics, banner }) = queue.pop_front() else { break };
+            let log = logs.join(format!("{}.log", cell_slug(k, seed)));
+            // One cell per device: the first device no running cell holds.
+            let slot = (!opts.devices.is_empty()).then(|| (0..opts.devices.len()).find(|i| running.iter().all(|c| c.slot != Some(*i))).expect("fewer cells running than devices"));
+            let device = slot.map_or(opts.device, |i| opts.devices[i]);
             // With --resume appended to, so a resumed cell's log keeps the interrupted part.
             let mut open = std::fs::OpenOptions::new();
             open.create(true);
@@ -690,24 +823,21 @@ fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
             }
             let file = open.open(&log).with_context(|| format!("opening {}", log.display()))?;
             let mut cmd = std::process::Command::new(&exe);
-            cmd.arg("--preset").arg(&opts.preset_source).arg("--out").arg(&opts.out).args(["--device", &device_arg(opts.device), "--quiet", "--cell", &k.to_string(), "--threads", &threads.to_string()]);
-            if let Some(real) = &opts.real {
-                cmd.arg("--data").arg(&real.spec);
-                for (flag, init) in [("--vitpose", &real.inits.vit), ("--resnet-init", &real.inits.resnet)] {
-                    if let Some(BackboneInit::File(path)) = init {
-                        cmd.arg(flag).arg(path);
-                    }
-                }
-            }
+            cmd.arg("--preset").arg(&opts.preset_source).arg("--out").arg(&opts.out).args(["--device", &device_arg(device), "--quiet", "--cell", &k.to_string(), "--seed", &seed.to_string(), "--threads", &threads.to_string()]);
+            cmd.args(data_args(opts));
             let process = cmd.stdout(std::process::Stdio::null()).stderr(file).spawn().with_context(|| format!("starting cell {} ({})", k + 1, exe.display()))?;
             let bar = multi.as_ref().map(|m| {
                 let pb = m.add(indicatif::ProgressBar::new(steps));
                 pb.set_style(indicatif::ProgressStyle::with_template("{prefix:14} [{bar:30}] {pos}/{len} {msg} ETA {eta}").expect("valid template").progress_chars("=> "));
-                pb.set_prefix(format!("cell {}/4", k + 1));
+                pb.set_prefix(match seed {
+                    0 => format!("cell {}/4", k + 1),
+                    s => format!("cell {}/4 s{s}", k + 1),
+                });
                 pb
             });
-            say(format!("{banner}, in process {} (log {})", process.id(), log.display()));
-            running.push(Child { k, process, log, metrics, bar, started: Instant::now() });
+            let on = if slot.is_some() { format!(" on {}", device_arg(device)) } else { String::new() };
+            say(format!("{banner}, in process {}{on} (log {})", process.id(), log.display()));
+            running.push(Child { k, seed, slot, process, log, metrics, bar, started: Instant::now() });
         }
         if running.is_empty() {
             break;
@@ -728,13 +858,13 @@ fn train_in_processes(opts: &Options, pending: &[Job]) -> Result<()> {
                         bar.finish_and_clear();
                     }
                     if status.success() {
-                        say(format!("cell {}/4 {}: done in {:.1} s", c.k + 1, ROWS[c.k].0, c.started.elapsed().as_secs_f64()));
+                        say(format!("{}: done in {:.1} s", cell_label(c.k, c.seed), c.started.elapsed().as_secs_f64()));
                     } else if failure.is_none() {
-                        failure = Some(anyhow::anyhow!("cell {}/4 {} failed ({status}); the end of its log {}:\n{}", c.k + 1, ROWS[c.k].0, c.log.display(), log_tail(&c.log, 20)));
+                        failure = Some(anyhow::anyhow!("{} failed ({status}); the end of its log {}:\n{}", cell_label(c.k, c.seed), c.log.display(), log_tail(&c.log, 20)));
                     }
                 }
                 Err(e) => {
-                    failure.get_or_insert(anyhow::anyhow!("waiting for cell {}/4 {}: {e}", c.k + 1, ROWS[c.k].0));
+                    failure.get_or_insert(anyhow::anyhow!("waiting for {}: {e}", cell_label(c.k, c.seed)));
                 }
             }
         }
@@ -820,50 +950,65 @@ pub fn run(opts: &Options) -> Result<GridReport> {
     let inp = inputs(opts, shipped)?;
     let eval_opts = eval_options();
 
-    // 3. The cells: finished ones re-used, the others trained here or in child processes.
+    // 3. The cells (x seeds): finished ones re-used, the others trained here or in child
+    // processes. Entry `i` is cell `i % 4` of seed index `i / 4`.
+    let total = ROWS.len() * opts.seeds.max(1);
     let mut plans = Vec::new();
-    let mut bodies: Vec<Option<CellBody>> = vec![None; ROWS.len()];
+    let mut bodies: Vec<Option<CellBody>> = vec![None; total];
     let mut reused_rows = Vec::new();
-    for (k, (row, _, _)) in ROWS.iter().enumerate() {
-        let cell = cell_config(p, opts.real.as_ref(), &inp.pre, k)?;
-        let stage = Stage::<CellBody>::open(opts, &slug(row), &cell.hash)?;
+    for i in 0..total {
+        let (k, seed) = (i % ROWS.len(), i / ROWS.len());
+        let row = ROWS[k].0;
+        let label = cell_label(k, seed);
+        let cell = cell_config(p, opts.real.as_ref(), &inp.pre, k, seed)?;
+        let stage = Stage::<CellBody>::open(opts, &cell_slug(k, seed), &cell.hash)?;
         if let Some(mut body) = stage.finished.clone().filter(|_| stage.run.model().exists()) {
-            say(format!("cell {}/4 {row}: finished earlier, re-using {}", k + 1, stage.dir.display()));
+            say(format!("{label}: finished earlier, re-using {}", stage.dir.display()));
             if body.tests != inp.tests_hash {
-                say(format!("cell {}/4 {row}: scoring it on this preset's test sets (its record was measured on others)", k + 1));
+                say(format!("{label}: scoring it on this preset's test sets (its record was measured on others)"));
                 let model = hamer::checkpoint::load(&stage.run.model(), None, inp.hands.right(), opts.device)?;
                 let (wild, studio, hits) = score(&model, row, &body.result.backbone, cell.fraction, &inp.tests, &eval_opts)?;
                 (body.result.wild, body.result.studio, body.hits, body.tests) = (wild, studio, hits, inp.tests_hash.clone());
                 stage.finish(cell.hash.clone(), body.clone())?;
             }
-            reused_rows.push(row.to_string());
-            bodies[k] = Some(body);
+            reused_rows.push(if seed == 0 { row.to_string() } else { format!("{row} (seed {seed})") });
+            bodies[i] = Some(body);
         }
         plans.push((cell, stage));
     }
-    let pending: Vec<usize> = (0..ROWS.len()).filter(|&k| bodies[k].is_none()).collect();
-    if p.cell_processes > 1 && pending.len() > 1 {
-        let jobs: Vec<Job> = pending.iter().map(|&k| Job { k, steps: plans[k].0.config.schedule.steps as u64, metrics: plans[k].1.run.metrics(), banner: cell_banner(p, k, &plans[k].0, plans[k].1.resuming) }).collect();
+    let pending: Vec<usize> = (0..total).filter(|&i| bodies[i].is_none()).collect();
+    if (p.cell_processes > 1 || !opts.devices.is_empty()) && pending.len() > 1 {
+        let jobs: Vec<Job> = pending
+            .iter()
+            .map(|&i| Job { k: i % ROWS.len(), seed: i / ROWS.len(), steps: plans[i].0.config.schedule.steps as u64, metrics: plans[i].1.run.metrics(), banner: cell_banner(p, i % ROWS.len(), &plans[i].0, plans[i].1.resuming) })
+            .collect();
         train_in_processes(opts, &jobs)?;
-        for &k in &pending {
-            let (cell, stage) = &plans[k];
-            let body = stage.finished_now(&cell.hash).with_context(|| format!("cell {}/4 {} ended without recording its results in {}", k + 1, ROWS[k].0, stage.record_path.display()))?;
-            bodies[k] = Some(body);
+        for &i in &pending {
+            let (cell, stage) = &plans[i];
+            let body = stage.finished_now(&cell.hash).with_context(|| format!("{} ended without recording its results in {}", cell_label(i % ROWS.len(), cell.seed), stage.record_path.display()))?;
+            bodies[i] = Some(body);
         }
     } else {
-        for &k in &pending {
-            let (cell, stage) = &plans[k];
-            say(cell_banner(p, k, cell, stage.resuming));
-            bodies[k] = Some(train_cell(opts, &inp, k, cell, stage)?);
+        for &i in &pending {
+            let (cell, stage) = &plans[i];
+            say(cell_banner(p, i % ROWS.len(), cell, stage.resuming));
+            bodies[i] = Some(train_cell(opts, &inp, i % ROWS.len(), cell, stage)?);
         }
     }
+    // The first seed's cells make the tables, figures and test-image comparisons; the
+    // others add the intervals over seeds.
     let mut cells = Vec::new();
+    let mut other_seeds = Vec::new();
     let mut all_curves = Vec::new();
     let mut models = Vec::new();
     let mut cell_hits = Vec::new();
-    for (k, body) in bodies.into_iter().enumerate() {
+    for (i, body) in bodies.into_iter().enumerate() {
         let body = body.expect("every cell re-used or trained");
-        models.push(hamer::checkpoint::load(&plans[k].1.run.model(), None, inp.hands.right(), opts.device)?);
+        if i >= ROWS.len() {
+            other_seeds.push(body.result);
+            continue;
+        }
+        models.push(hamer::checkpoint::load(&plans[i].1.run.model(), None, inp.hands.right(), opts.device)?);
         all_curves.push(body.curves);
         cells.push(body.result);
         cell_hits.push(body.hits);
@@ -885,6 +1030,8 @@ pub fn run(opts: &Options) -> Result<GridReport> {
         preset: p.name.clone(),
         synthetic: true,
         training_data: opts.real.as_ref().map(|r| format!("`{}`: {}", r.spec, r.mixture.describe())),
+        seeds: opts.seeds.max(1),
+        other_seeds,
         commit: opts.commit.clone(),
         machine: Some(machine(opts.device)),
         total_wall_clock_s: t_start.elapsed().as_secs_f64(),
@@ -966,7 +1113,7 @@ mod tests {
         let pre = from_shipped(shipped_records(&p).unwrap());
         let expected = [(cell(&resnet, "cpu_resnet"), 0.25, 1500), (cell(&resnet, "cpu_resnet"), 1.0, 6000), (cell(&vit, "cpu_vit"), 0.25, 1500), (cell(&vit, "cpu_vit"), 1.0, 6000)];
         for (k, (config, fraction, samples)) in expected.into_iter().enumerate() {
-            let c = cell_config(&p, None, &pre, k).unwrap();
+            let c = cell_config(&p, None, &pre, k, 0).unwrap();
             assert_eq!(c.config, config, "cell {k}");
             assert_eq!((c.fraction, c.subset.len()), (fraction, samples), "cell {k}");
             assert_eq!(c.subset.indices(), store::subset_indices(6000, fraction, 0), "cell {k}");

@@ -83,6 +83,13 @@ pub struct GridReport {
     /// released mixture, described).
     #[serde(default)]
     pub training_data: Option<String>,
+    /// Seeds per cell (`--seeds`; 1 for older reports).
+    #[serde(default = "one_seed")]
+    pub seeds: usize,
+    /// The cells of the seed indices after the first (`cells` holds the first's), in seed
+    /// order, four per seed.
+    #[serde(default)]
+    pub other_seeds: Vec<CellResult>,
     pub commit: Option<String>,
     /// The machine the call ran on and libtorch's CPU kernels
     /// ([`torch_env::cpu`]: numbers are reproducible on the same kernels).
@@ -167,7 +174,103 @@ fn frac(v: Option<f64>) -> String {
     v.map_or_else(|| "–".to_owned(), |x| format!("{x:.3}"))
 }
 
+fn one_seed() -> usize {
+    1
+}
+
+/// The two-sided 95 % quantile of Student's t with `df` degrees of freedom.
+pub fn t95(df: usize) -> f64 {
+    const T: [f64; 10] = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228];
+    match df {
+        0 => f64::NAN,
+        1..=10 => T[df - 1],
+        11..=15 => 2.131,
+        16..=20 => 2.086,
+        21..=30 => 2.042,
+        _ => 1.960,
+    }
+}
+
+/// Mean and the half-width of its 95 % t-interval (NaN half-width for one value); `None`
+/// when a value is missing.
+pub fn mean_interval(values: &[Option<f64>]) -> Option<(f64, f64)> {
+    let v: Vec<f64> = values.iter().copied().collect::<Option<Vec<f64>>>()?;
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    if v.len() < 2 {
+        return Some((mean, f64::NAN));
+    }
+    let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    Some((mean, t95(v.len() - 1) * sd / n.sqrt()))
+}
+
 impl GridReport {
+    /// Each row's cells over all seeds, seed order (the first seed's from `cells`).
+    pub fn cells_over_seeds(&self) -> Vec<Vec<&CellResult>> {
+        self.cells
+            .iter()
+            .enumerate()
+            .map(|(k, c)| std::iter::once(c).chain(self.other_seeds.iter().skip(k).step_by(self.cells.len().max(1))).collect())
+            .collect()
+    }
+
+    /// `## Over seeds`: per row, every seed's "all joints" PCK and the mean with its 95 %
+    /// t-interval over seeds (empty for one seed).
+    fn seed_table(&self) -> String {
+        if self.other_seeds.is_empty() {
+            return String::new();
+        }
+        let domains = self.domains();
+        let mut s = format!(
+            "\n## Over seeds: PCK, all joints (%)\n\nEach cell trained with {} seeds (the preset's seed + 0, 1, ...: initialisation, augmentation, \
+             batch order and, for the small-data cells, which quarter of the data). Per row: each seed, then the mean over seeds \
+             ± the half-width of its 95 % t-interval. The tables above and the test-image intervals are the first seed's.\n\n| row |",
+            self.seeds
+        );
+        for d in &domains {
+            for thr in PCK_THRESHOLDS {
+                let _ = write!(s, " {d} @{thr} |");
+            }
+        }
+        s.push_str("\n|---|");
+        for _ in 0..domains.len() * 3 {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for cells in self.cells_over_seeds() {
+            let row = &cells[0].row;
+            for (i, c) in cells.iter().enumerate() {
+                let _ = write!(s, "| {row} (seed {i}) |");
+                for d in &c.wild {
+                    for v in d.all {
+                        let _ = write!(s, " {} |", pct(v));
+                    }
+                }
+                s.push('\n');
+            }
+            let _ = write!(s, "| {row}, mean ± 95 % |");
+            for (j, _) in domains.iter().enumerate() {
+                for t in 0..3 {
+                    let vals: Vec<Option<f64>> = cells.iter().map(|c| c.wild.get(j).and_then(|d| d.all[t])).collect();
+                    match mean_interval(&vals) {
+                        Some((m, h)) if h.is_finite() => {
+                            let _ = write!(s, " {:.1} ± {:.1} |", 100.0 * m, 100.0 * h);
+                        }
+                        Some((m, _)) => {
+                            let _ = write!(s, " {:.1} |", 100.0 * m);
+                        }
+                        None => s.push_str(" – |"),
+                    }
+                }
+            }
+            s.push('\n');
+        }
+        s
+    }
+
     /// Domain names in the order of the first cell.
     pub fn domains(&self) -> Vec<String> {
         self.cells.first().map(|c| c.wild.iter().map(|d| d.domain.clone()).collect()).unwrap_or_default()
@@ -177,11 +280,17 @@ impl GridReport {
         self.baseline.iter().chain(self.cells.iter())
     }
 
+    /// The rows of `results.csv`: the baseline, the first seed's cells, then the other
+    /// seeds' (their `seed` column tells them apart).
+    fn csv_rows(&self) -> impl Iterator<Item = &CellResult> {
+        self.rows().chain(self.other_seeds.iter())
+    }
+
     /// `results.csv`: one line per (cell, domain, subset, threshold) plus the studio metrics;
     /// numbers in the same units and rounding as `report.md`.
     pub fn csv(&self) -> String {
         let mut s = String::from("row,backbone,data_fraction,train_samples,steps,seed,metric,domain,subset,value\n");
-        for c in self.rows() {
+        for c in self.csv_rows() {
             let head = format!(
                 "{},{},{},{},{},{}",
                 c.row, c.backbone, c.data_fraction, c.train_samples, c.steps, c.seed
@@ -273,6 +382,7 @@ impl GridReport {
                 frac(st.f15)
             );
         }
+        s.push_str(&self.seed_table());
         s.push_str(&self.margin_table());
         s.push_str("\n## Does each step improve over the base design?\n\n");
         s.push_str(&self.improvement_lines());
@@ -515,6 +625,8 @@ mod tests {
             preset: "smoke".into(),
             synthetic: true,
             training_data: None,
+            seeds: 1,
+            other_seeds: Vec::new(),
             commit: None,
             machine: None,
             total_wall_clock_s: 8.0,

@@ -167,7 +167,7 @@ fn broken_shards_and_samples_are_skipped_and_counted() {
     let bytes = std::fs::read(dir.join("000000.tar")).unwrap();
     std::fs::write(dir.join("000002.tar"), &bytes[..bytes.len() / 2 + 100]).unwrap();
     let mut b = tar::Builder::new(std::fs::File::create(dir.join("000003.tar")).unwrap());
-    for (name, data) in [("bad/k1.jpg", std::fs::read(fixture("eval_images")).map_or_else(|_| b"x".to_vec(), |v| v)), ("bad/k1.data.pyd", b"\x80\x04K\x05.".to_vec())] {
+    for (name, data) in [("bad/k1.jpg", b"not an image".to_vec()), ("bad/k1.data.pyd", b"\x80\x04K\x05.".to_vec())] {
         let mut h = tar::Header::new_gnu();
         h.set_size(data.len() as u64);
         h.set_mode(0o644);

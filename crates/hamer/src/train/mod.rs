@@ -102,7 +102,7 @@ pub enum TrainError {
     #[error("checkpoint {path}: it was written by a run with a different train config; use a new output folder or the same config")]
     DifferentConfig { path: PathBuf },
     #[error("checkpoint {path}: it was written by a run on a different training subset ({stored}; this call passes {given}); pass the run's training data and data fraction")]
-    DifferentSubset { path: PathBuf, stored: SubsetRecord, given: SubsetRecord },
+    DifferentSubset { path: PathBuf, stored: Box<SubsetRecord>, given: Box<SubsetRecord> },
     #[error("no resume state {path} to continue from")]
     NoResumeState { path: PathBuf },
     #[error("model: {0}")]

@@ -84,7 +84,7 @@ pub(super) fn load(path: &Path, model: &mut Hamer, opt: &mut AdamW, cfg: &TrainC
     }
     let saved_subset: SubsetRecord = serde_json::from_str(field("subset")?).map_err(|e| err(e.to_string()))?;
     if &saved_subset != subset {
-        return Err(TrainError::DifferentSubset { path: path.to_path_buf(), stored: saved_subset, given: subset.clone() });
+        return Err(TrainError::DifferentSubset { path: path.to_path_buf(), stored: Box::new(saved_subset), given: Box::new(subset.clone()) });
     }
     let step: usize = field("step")?.parse().map_err(|_| err("the metadata's step is not a number".into()))?;
     let history: History = meta.get("curves").map(|s| serde_json::from_str(s).map_err(|e| err(e.to_string()))).transpose()?.unwrap_or_default();
