@@ -29,6 +29,7 @@ mod ablate;
 mod bench_detect;
 mod convert;
 mod eval_paper;
+mod gloo;
 mod models;
 mod node;
 mod setup;

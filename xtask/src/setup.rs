@@ -9,7 +9,8 @@
 //! `cargo test` and `cargo run -p hamer` work without exported variables.
 //!
 //! Then it installs MediaPipe's hand models for `crates/detect` from PyPI's mediapipe
-//! wheel (`models.rs`), and the two npm packages the glTF tests run (`node.rs`).
+//! wheel (`models.rs`), the two npm packages the glTF tests run (`node.rs`), and Gloo's
+//! headers for the c10d shim of `crates/dist` (`gloo.rs`).
 //!
 //! Idempotent: a finished torch setup is recorded in `.venv/hamer-setup.json` and a
 //! second run only checks it; the models step checks the files it installed.
@@ -18,6 +19,7 @@ use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 
+use crate::gloo;
 use crate::models;
 use crate::node;
 use crate::shell::{project_root, run_echo};
@@ -45,11 +47,12 @@ pub struct Env {
     pub models: PathBuf,
 }
 
-/// The torch step, the hand-models step, then the node step.
+/// The torch step, the hand-models step, the node step, then the Gloo step.
 pub fn run(mode: Mode) -> Result<Env> {
     let (venv, libtorch) = torch(mode)?;
     let models = models::run(mode, &venv_python(&venv)).context("cannot install MediaPipe's hand models")?;
     node::run(mode).context("cannot install the node packages of the glTF tests")?;
+    gloo::run(mode).context("cannot install Gloo's headers for crates/dist")?;
     Ok(Env { libtorch, models })
 }
 
