@@ -110,11 +110,39 @@ pub fn batch_indices(indices: &[usize], batch_size: usize, seed: u64, step: usiz
 
 /// Makes the batch of `step` (crops in parallel).
 pub fn make_batch(samples: &[Sample], indices: &[usize], cfg: &LoaderConfig, step: usize) -> Batch {
+    make_batch_shard(samples, indices, cfg, step, Shard::WHOLE)
+}
+
+/// The part of each global batch one process of a data-parallel run makes: rank `rank` of
+/// `world` takes positions `rank · b .. (rank + 1) · b` of the `batch_size` (`b = batch_size /
+/// world`), as PyTorch's `DistributedSampler` splits a batch, each crop augmented by the
+/// generator of its position in the global batch, so the union over ranks is the batch one
+/// process would make.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub rank: usize,
+    pub world: usize,
+}
+
+impl Shard {
+    /// One process making whole batches.
+    pub const WHOLE: Shard = Shard { rank: 0, world: 1 };
+
+    /// The positions of a global batch of `batch_size` this shard makes.
+    pub fn positions(self, batch_size: usize) -> std::ops::Range<usize> {
+        let b = batch_size / self.world.max(1);
+        self.rank * b..(self.rank + 1) * b
+    }
+}
+
+/// [`make_batch`] for one shard of the global batch (see [`Shard`]).
+pub fn make_batch_shard(samples: &[Sample], indices: &[usize], cfg: &LoaderConfig, step: usize, shard: Shard) -> Batch {
     let idx = batch_indices(indices, cfg.batch_size, cfg.seed, step);
-    let crops: Vec<TrainCrop> = idx
+    let positions = shard.positions(cfg.batch_size);
+    let crops: Vec<TrainCrop> = idx[positions.clone()]
         .par_iter()
-        .enumerate()
-        .map(|(j, &i)| {
+        .zip(positions)
+        .map(|(&i, j)| {
             let mut rng = sample_rng(cfg.seed, Stream::Augment, (step * cfg.batch_size + j) as u64);
             let p = Perturbation::draw(&cfg.augment, &mut rng);
             make_crop(&samples[i], cfg.rescale_factor, cfg.crop_size, &p)
@@ -137,12 +165,17 @@ impl std::fmt::Debug for Loader {
 
 impl Loader {
     pub fn spawn(samples: Arc<Vec<Sample>>, indices: Arc<Vec<usize>>, cfg: LoaderConfig, start: usize, end: usize, prefetch: usize) -> Loader {
+        Self::spawn_shard(samples, indices, cfg, start, end, prefetch, Shard::WHOLE)
+    }
+
+    /// [`Loader::spawn`] making `shard`'s part of each batch.
+    pub fn spawn_shard(samples: Arc<Vec<Sample>>, indices: Arc<Vec<usize>>, cfg: LoaderConfig, start: usize, end: usize, prefetch: usize, shard: Shard) -> Loader {
         let (tx, rx) = sync_channel(prefetch.max(1));
         let handle = std::thread::Builder::new()
             .name("hamer-loader".into())
             .spawn(move || {
                 for step in start..end {
-                    if tx.send(make_batch(&samples, &indices, &cfg, step)).is_err() {
+                    if tx.send(make_batch_shard(&samples, &indices, &cfg, step, shard)).is_err() {
                         break; // the trainer stopped
                     }
                 }
@@ -225,6 +258,19 @@ mod tests {
         assert_eq!(b.images.len(), 3 * 3 * 16 * 16);
         assert_eq!(b.keypoints_3d.len(), 3 * 21 * 4);
         assert_eq!(b.has_mano.len(), 3);
+    }
+
+    #[test]
+    fn the_shards_of_a_batch_make_the_whole_batch() {
+        let s = samples(10);
+        let idx: Vec<usize> = (0..10).collect();
+        let cfg = LoaderConfig { batch_size: 4, ..cfg() };
+        let whole = make_batch(&s, &idx, &cfg, 3);
+        let parts: Vec<Batch> = (0..2).map(|rank| make_batch_shard(&s, &idx, &cfg, 3, Shard { rank, world: 2 })).collect();
+        assert_eq!(parts[0].size, 2);
+        assert_eq!([parts[0].images.clone(), parts[1].images.clone()].concat(), whole.images);
+        assert_eq!([parts[0].keypoints_2d.clone(), parts[1].keypoints_2d.clone()].concat(), whole.keypoints_2d);
+        assert_eq!([parts[0].hand_pose.clone(), parts[1].hand_pose.clone()].concat(), whole.hand_pose);
     }
 
     #[test]

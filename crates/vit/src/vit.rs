@@ -397,6 +397,21 @@ fn layer_norm(p: nn::Path, dim: i64, eps: f64) -> nn::LayerNorm {
     nn::layer_norm(p, vec![dim], nn::LayerNormConfig { eps, ..Default::default() })
 }
 
+thread_local! {
+    /// `(offset, global)`: this thread's batches are rows `offset..` of a global batch of
+    /// `global` (0: not a shard). See [`set_batch_shard`].
+    static BATCH_SHARD: std::cell::Cell<(i64, i64)> = const { std::cell::Cell::new((0, 0)) };
+}
+
+/// Declares that the batches this thread runs from now on are rows `offset..offset + b` of a
+/// global batch of `global` samples (data-parallel training: each process computes its slice
+/// of the same global batch). Stochastic depth then draws the whole global batch's mask and
+/// keeps this slice, so with libtorch's generator seeded alike on every process, each sample
+/// is dropped as it would be in one process computing the whole batch. `global` 0 clears it.
+pub fn set_batch_shard(offset: i64, global: i64) {
+    BATCH_SHARD.with(|s| s.set((offset, global)));
+}
+
 /// Stochastic depth (timm's `drop_path`): in training, drops the whole residual
 /// branch per sample with probability `p` and rescales the survivors by `1/(1-p)`.
 fn drop_path(xs: Tensor, p: f64, train: bool) -> Tensor {
@@ -405,9 +420,14 @@ fn drop_path(xs: Tensor, p: f64, train: bool) -> Tensor {
     }
     let keep = 1.0 - p;
     let b = xs.size()[0];
+    let (offset, global) = BATCH_SHARD.with(std::cell::Cell::get);
+    let sharded = global > 0 && offset + b <= global;
     let mut mask_shape = vec![1i64; xs.dim()];
-    mask_shape[0] = b;
-    let mask = Tensor::empty(&mask_shape, (xs.kind(), xs.device())).bernoulli_float_(keep);
+    mask_shape[0] = if sharded { global } else { b };
+    let mut mask = Tensor::empty(&mask_shape, (xs.kind(), xs.device())).bernoulli_float_(keep);
+    if sharded {
+        mask = mask.narrow(0, offset, b);
+    }
     xs / keep * mask
 }
 

@@ -114,6 +114,10 @@ fn read_config(arg: Option<&str>, run: &RunDir, resume: bool) -> anyhow::Result<
     }
 }
 
+/// How long a data-parallel rank waits for the others in one collective before it stops
+/// with an error (`HAMER_DIST_TIMEOUT_S` replaces it).
+const DIST_TIMEOUT_S: f64 = 300.0;
+
 /// One line per dataset of a streamed run's counts (the file is RUNDIR/data_stats.json).
 fn print_stream_stats(trainer: &Trainer<'_>) {
     for s in trainer.stream_stats() {
@@ -193,10 +197,32 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         }
         Trainer::new(cfg.clone(), &hands, train_data, run.clone(), device).with_context(what)?
     };
+    // Started by torchrun or srun: one rank of a data-parallel run (c10d's Gloo group).
+    if let Some(rdv) = dist::Rendezvous::from_env()? {
+        let timeout = match std::env::var("HAMER_DIST_TIMEOUT_S") {
+            Ok(v) => v.parse::<f64>().ok().filter(|s| *s > 0.0).with_context(|| format!("HAMER_DIST_TIMEOUT_S={v:?} is not a positive number of seconds"))?,
+            Err(_) => DIST_TIMEOUT_S,
+        };
+        let group = dist::ProcessGroup::gloo(&rdv, std::time::Duration::from_secs_f64(timeout))?;
+        let world = group.world_size();
+        trainer.join(Arc::new(group)).with_context(what)?;
+        if rdv.rank == 0 {
+            eprintln!(
+                "data-parallel over {world} ranks ({}, Gloo, timeout {timeout} s): global batch {}, {} per rank; rank 0 writes {}",
+                rdv.launcher,
+                cfg.schedule.batch_size,
+                cfg.schedule.batch_size / world,
+                out.display()
+            );
+        }
+    }
     let opts = RunOptions { progress: !args.quiet, stop_after: args.stop_after, stop: None };
     let result = hamer::train::run(&mut trainer, &val, &opts);
     print_stream_stats(&trainer);
     let summary = result.with_context(what)?;
+    if !trainer.is_writer() {
+        return Ok(());
+    }
 
     let resumed = summary
         .resumed_from

@@ -121,6 +121,8 @@ pub enum TrainError {
     SubsetSize { subset: usize, samples: usize },
     #[error("training data: {message}")]
     Data { message: String },
+    #[error("data-parallel training: {message}")]
+    Distributed { message: String },
     #[error("unknown shipped backbone `{name}` (expected one of {known:?})")]
     UnknownShipped { name: String, known: &'static [&'static str] },
     #[error("the schedule's {steps} steps are done")]

@@ -46,6 +46,12 @@ impl AdamW {
         }
     }
 
+    /// The defined gradients of the parameters whose name passes `select`, in name order
+    /// (handles sharing the parameters' gradient storage).
+    pub(super) fn gradients(&self, select: &dyn Fn(&str) -> bool) -> Vec<Tensor> {
+        self.names.iter().zip(&self.params).filter(|(n, _)| select(n)).map(|(_, p)| p.grad()).filter(Tensor::defined).collect()
+    }
+
     /// Global L2 norm of the defined gradients of parameters whose name passes `select`.
     fn grad_norm(&self, select: &dyn Fn(&str) -> bool) -> f64 {
         let mut total = 0.0;

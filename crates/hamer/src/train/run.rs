@@ -40,7 +40,9 @@ pub fn run(trainer: &mut Trainer<'_>, val: &[Sample], opts: &RunOptions) -> Resu
     let start = trainer.steps_done();
     let end = opts.stop_after.map_or(steps, |s| s.min(steps));
     trainer.loader_end = end;
-    let bar = opts.progress.then(|| progress_bar(trainer, end.saturating_sub(start)));
+    // In a data-parallel run only rank 0 shows progress, validates and writes files.
+    let writer = trainer.is_writer();
+    let bar = (opts.progress && writer).then(|| progress_bar(trainer, end.saturating_sub(start)));
     let t0 = Instant::now();
     let mut seen = 0usize;
     let mut last_loss = trainer.history.loss.last().map(|p| p.1);
@@ -49,24 +51,26 @@ pub fn run(trainer: &mut Trainer<'_>, val: &[Sample], opts: &RunOptions) -> Resu
         let done = s.step;
         seen += s.samples;
         last_loss = Some(s.loss);
-        if schedule.log_every > 0 && (done % schedule.log_every == 0 || done == end) {
+        if writer && schedule.log_every > 0 && (done % schedule.log_every == 0 || done == end) {
             let rate = seen as f64 / t0.elapsed().as_secs_f64().max(1e-9);
             log_step(trainer, &s, rate)?;
             if let Some(pb) = &bar {
                 pb.set_message(format!("loss {:.4} {rate:.1} samples/s", s.loss));
             }
         }
-        if !val.is_empty() && ((schedule.eval_every > 0 && done % schedule.eval_every == 0) || done == steps) {
+        if writer && !val.is_empty() && ((schedule.eval_every > 0 && done % schedule.eval_every == 0) || done == steps) {
             let pck = trainer.validate(val)?;
             trainer.history.val.push((done as u64, pck));
             trainer.run_dir().append_metrics(&serde_json::json!({"step": done, "val_pck_0.1": pck}))?;
         }
         let stopping = opts.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) && done < end;
-        if done % schedule.checkpoint_every.max(1) == 0 || done == end || stopping {
+        if writer && (done % schedule.checkpoint_every.max(1) == 0 || done == end || stopping) {
             trainer.save_checkpoint()?;
         }
         if stopping {
-            write_stream_stats(trainer)?;
+            if writer {
+                write_stream_stats(trainer)?;
+            }
             return Err(TrainError::Stopped { step: done });
         }
         if let Some(pb) = &bar {
@@ -76,11 +80,14 @@ pub fn run(trainer: &mut Trainer<'_>, val: &[Sample], opts: &RunOptions) -> Resu
     if let Some(pb) = bar {
         pb.finish_and_clear();
     }
+    let summary = TrainSummary::of(trainer, end.saturating_sub(start), seen, t0.elapsed().as_secs_f64(), last_loss);
+    if !writer {
+        return Ok(summary);
+    }
     if trainer.steps_done() == steps {
         trainer.save_weights()?;
     }
     write_stream_stats(trainer)?;
-    let summary = TrainSummary::of(trainer, end.saturating_sub(start), seen, t0.elapsed().as_secs_f64(), last_loss);
     trainer.run_dir().write_summary(&summary)?;
     Ok(summary)
 }

@@ -73,6 +73,8 @@ pub struct Trainer<'a> {
     stream_position: StreamPosition,
     /// For streamed data: what the datasets' streams have done (the loader's last report).
     stream_stats: Vec<SourceStats>,
+    /// The data-parallel group this run is one rank of ([`Trainer::join`]).
+    group: Option<std::sync::Arc<dist::ProcessGroup>>,
     /// Where the next loader stops making batches (the loop's last step).
     pub(super) loader_end: usize,
 }
@@ -140,7 +142,7 @@ impl<'a> Trainer<'a> {
         let disc_vars = model.var_store().variables().into_iter().filter(|(k, _)| is_disc(k)).map(|(_, t)| t).collect();
         let subset_record = data.record();
         let loader_end = cfg.schedule.steps;
-        let trainer = Self { cfg, hands, data, subset_record, run, device, model, keypoint_head, opt, disc_vars, step: 0, resumed_from: None, history: History::default(), loader: None, stream_position: StreamPosition::default(), stream_stats: Vec::new(), loader_end };
+        let trainer = Self { cfg, hands, data, subset_record, run, device, model, keypoint_head, opt, disc_vars, step: 0, resumed_from: None, history: History::default(), loader: None, stream_position: StreamPosition::default(), stream_stats: Vec::new(), group: None, loader_end };
         Ok((trainer, config_text))
     }
 
@@ -157,6 +159,10 @@ impl<'a> Trainer<'a> {
         }
         tch::manual_seed(step_seed(self.cfg.seed, step));
         let batch = self.next_batch(step)?;
+        if self.group.is_some() {
+            let shard = self.shard();
+            vit::vit::set_batch_shard(shard.positions(self.cfg.schedule.batch_size).start as i64, self.cfg.schedule.batch_size as i64);
+        }
         let bt = to_tensors(&batch, self.device);
         self.opt.lr = self.cfg.schedule.lr_at(step);
         self.opt.zero_grad();
@@ -165,8 +171,13 @@ impl<'a> Trainer<'a> {
             Objective::Hamer { adversarial, loss } => self.hamer_update(step, &bt, adversarial, &loss)?,
         };
         self.step += 1;
+        // The global batch's loss (each rank's part summed), as one process would report it.
+        let (loss, samples) = match &self.group {
+            Some(g) => (self.sum_over_ranks(loss)?, batch.size * g.world_size()),
+            None => (loss, batch.size),
+        };
         self.history.first_loss.get_or_insert(loss);
-        Ok(StepLosses { step: self.step, samples: batch.size, loss, terms })
+        Ok(StepLosses { step: self.step, samples, loss, terms })
     }
 
     /// The batch of `step` from the loader thread, started here when there is none for it.
@@ -176,7 +187,7 @@ impl<'a> Trainer<'a> {
             let c = &self.cfg;
             let loader_cfg = LoaderConfig { seed: c.seed, batch_size: c.schedule.batch_size, crop_size: c.model.image_size as usize, rescale_factor: c.rescale_factor, augment: c.augment.clone() };
             let batches = match &self.data.stream {
-                None => Batches::Memory(Loader::spawn(self.data.samples.clone(), self.data.subset.shared(), loader_cfg, step, end, 2)),
+                None => Batches::Memory(Loader::spawn_shard(self.data.samples.clone(), self.data.subset.shared(), loader_cfg, step, end, 2, self.shard())),
                 Some(m) => Batches::Stream(StreamLoader::spawn(m.clone(), loader_cfg, self.stream_position.clone(), step, end, 2)),
             };
             self.loader = Some((batches, end));
@@ -201,9 +212,20 @@ impl<'a> Trainer<'a> {
     fn keypoints_update(&mut self, step: usize, bt: &BatchTensors) -> Result<(f64, LossTerms)> {
         let head = self.keypoint_head.as_ref().expect("built for the keypoint objective");
         let pred = head.forward_t(&self.model, &bt.img, true)?;
-        let l = keypoint_loss(&pred, &bt.kp2d);
+        let l = match &self.group {
+            None => keypoint_loss(&pred, &bt.kp2d),
+            // The loss is normalised by the global batch's label confidence, so that the
+            // ranks' gradients add up to the one-process gradient.
+            Some(_) => {
+                let conf = bt.kp2d.narrow(2, 2, 1);
+                let num = ((&pred - bt.kp2d.narrow(2, 0, 2)).abs() * &conf).sum(tch::Kind::Float);
+                let total = self.sum_over_ranks(conf.sum(tch::Kind::Float).double_value(&[]))?;
+                num / (total + 1e-6)
+            }
+        };
         let loss = finite(l.double_value(&[]), step)?;
         l.backward();
+        self.sync_gradients(&is_gen)?;
         self.opt.step(&is_gen, self.cfg.schedule.grad_clip);
         Ok((loss, LossTerms::Keypoints2d { keypoints_2d: loss }))
     }
@@ -230,19 +252,34 @@ impl<'a> Trainer<'a> {
             has_betas: &bt.has_mano,
         };
         let terms = hamer_loss(&preds, &labels, disc_out.as_ref(), weights)?;
-        let loss = finite(terms.total.double_value(&[]), step)?;
-        terms.total.backward();
+        // HaMeR's terms are sums over the batch but the adversarial one, a mean: a rank's
+        // adversarial term is scaled to its share of the global batch, so that the ranks'
+        // gradients add up to the one-process gradient.
+        let share = self.batch_share(bt.size);
+        let total = if share == 1.0 { terms.total.shallow_clone() } else { &terms.total - &terms.adversarial * (weights.adversarial * (1.0 - share)) };
+        let loss = finite(total.double_value(&[]), step)?;
+        total.backward();
+        self.sync_gradients(&is_gen)?;
         self.opt.step(&is_gen, clip);
         let mut discriminator = None;
         if let (true, Some(d)) = (adversarial, self.model.discriminator()) {
             self.opt.zero_grad();
             self.set_disc_grad(true);
-            let (real_hp, real_betas) = real_poses(self.hands, self.cfg.seed, step, bt.size, self.device);
+            // The prior's draws of the global batch, this rank's part of them.
+            let global = self.cfg.schedule.batch_size;
+            let (real_hp, real_betas) = if self.group.is_some() {
+                let r = self.shard().positions(global);
+                let (hp, b) = real_poses(self.hands, self.cfg.seed, step, global, self.device);
+                (hp.narrow(0, r.start as i64, r.len() as i64), b.narrow(0, r.start as i64, r.len() as i64))
+            } else {
+                real_poses(self.hands, self.cfg.seed, step, bt.size, self.device)
+            };
             let fake = d.forward(&out.hand_pose.detach(), &out.betas.detach())?;
             let real = d.forward(&real_hp, &real_betas)?;
-            let l = adversarial_discriminator_loss(&fake, &real) * weights.adversarial;
-            discriminator = Some(l.double_value(&[]));
+            let l = adversarial_discriminator_loss(&fake, &real) * (weights.adversarial * share);
+            discriminator = Some(self.sum_over_ranks(l.double_value(&[]))?);
             l.backward();
+            self.sync_gradients(&is_disc)?;
             self.opt.step(&is_disc, clip);
         }
         let v = |t: &Tensor| t.double_value(&[]);
@@ -325,6 +362,114 @@ impl<'a> Trainer<'a> {
         &self.subset_record
     }
 
+    /// Makes this run rank `group.rank()` of a data-parallel group (DDP's scheme): every
+    /// rank starts from rank 0's weights (broadcast), makes its slice of each global batch of
+    /// `schedule.batch_size` ([`data::loader::Shard`]; stochastic depth drawn for the whole
+    /// batch, [`vit::vit::set_batch_shard`]), and the gradients are summed over the ranks in
+    /// buckets, in reverse parameter order, before each update (the losses scaled so the sum
+    /// is the one-process gradient); only rank 0 writes the run's files. Call before the
+    /// first step, on every rank.
+    ///
+    /// # Errors
+    /// [`TrainError::Distributed`] for what the group cannot train yet (a batch size the
+    /// world does not divide, streamed data, a CUDA device, BatchNorm layers, which need
+    /// synchronised statistics) or a failed broadcast.
+    pub fn join(&mut self, group: std::sync::Arc<dist::ProcessGroup>) -> Result<()> {
+        let world = group.world_size();
+        let bad = |message: String| TrainError::Distributed { message };
+        if self.cfg.schedule.batch_size % world != 0 {
+            return Err(bad(format!("the global batch of {} does not split over {world} ranks", self.cfg.schedule.batch_size)));
+        }
+        if self.data.stream.is_some() {
+            return Err(bad("data-parallel training of streamed shards is not supported yet: train on a stored dataset".into()));
+        }
+        if self.device != Device::Cpu {
+            return Err(bad("data-parallel training runs on the CPU (Gloo); NCCL for CUDA devices is not built yet".into()));
+        }
+        if let Some(bn) = self.model.var_store().variables().keys().find(|k| k.ends_with(".running_mean")) {
+            return Err(bad(format!("the model has BatchNorm layers ({}): data-parallel training needs their statistics synchronised across ranks (SyncBN), not built yet; use a ViT backbone", bn.trim_end_matches(".running_mean"))));
+        }
+        // Rank 0's weights everywhere (a fresh run's are the same on every rank already; a
+        // resumed run's are read from the same file; this makes it so whatever happened).
+        let mut names: Vec<(String, Tensor)> = self.model.var_store().variables().into_iter().collect();
+        names.sort_by(|a, b| a.0.cmp(&b.0));
+        tch::no_grad(|| -> Result<()> {
+            for (name, t) in &names {
+                let mut c = t.detach().contiguous();
+                group.broadcast(&mut c, 0).map_err(|e| bad(format!("broadcasting {name}: {e}")))?;
+                let _ = t.shallow_clone().copy_(&c);
+            }
+            Ok(())
+        })?;
+        self.group = Some(group);
+        Ok(())
+    }
+
+    /// This rank's part of the global batches.
+    fn shard(&self) -> data::loader::Shard {
+        self.group.as_ref().map_or(data::loader::Shard::WHOLE, |g| data::loader::Shard { rank: g.rank(), world: g.world_size() })
+    }
+
+    /// The fraction of the global batch a local batch of `local` is.
+    fn batch_share(&self, local: usize) -> f64 {
+        match &self.group {
+            None => 1.0,
+            Some(_) => local as f64 / self.cfg.schedule.batch_size as f64,
+        }
+    }
+
+    /// `v` summed over the ranks (itself without a group).
+    fn sum_over_ranks(&self, v: f64) -> Result<f64> {
+        let Some(g) = &self.group else { return Ok(v) };
+        let mut t = Tensor::from_slice(&[v]);
+        g.all_reduce_sum(&mut t).map_err(|e| TrainError::Distributed { message: format!("step {}: {e}; a rank of the {} has stopped or is too slow", self.step, g.world_size()) })?;
+        Ok(t.double_value(&[0]))
+    }
+
+    /// Sums the gradients of the parameters that pass `select` over the ranks: buckets of up
+    /// to [`BUCKET_FLOATS`] values, filled in reverse parameter order (as DDP's reducer
+    /// buckets them), each flattened into one buffer, all-reduced and copied back.
+    fn sync_gradients(&mut self, select: &dyn Fn(&str) -> bool) -> Result<()> {
+        let Some(g) = self.group.clone() else { return Ok(()) };
+        let grads: Vec<Tensor> = self.opt.gradients(select);
+        let fail = |e: dist::DistError| TrainError::Distributed { message: format!("step {}: summing the gradients: {e}; a rank of the {} has stopped or is too slow", self.step, g.world_size()) };
+        tch::no_grad(|| -> Result<()> {
+            let mut bucket: Vec<&Tensor> = Vec::new();
+            let mut filled = 0i64;
+            let flush = |bucket: &mut Vec<&Tensor>| -> Result<()> {
+                if bucket.is_empty() {
+                    return Ok(());
+                }
+                let flat: Vec<Tensor> = bucket.iter().map(|t| t.reshape([-1])).collect();
+                let mut buf = Tensor::cat(&flat, 0);
+                g.all_reduce_sum(&mut buf).map_err(fail)?;
+                let mut at = 0i64;
+                for t in bucket.iter() {
+                    let n = t.numel() as i64;
+                    let _ = t.shallow_clone().copy_(&buf.narrow(0, at, n).view_as(t));
+                    at += n;
+                }
+                bucket.clear();
+                Ok(())
+            };
+            for t in grads.iter().rev() {
+                let n = t.numel() as i64;
+                if filled + n > BUCKET_FLOATS && !bucket.is_empty() {
+                    flush(&mut bucket)?;
+                    filled = 0;
+                }
+                bucket.push(t);
+                filled += n;
+            }
+            flush(&mut bucket)
+        })
+    }
+
+    /// Whether this process writes the run's files (rank 0, or the only process).
+    pub fn is_writer(&self) -> bool {
+        self.group.as_ref().is_none_or(|g| g.rank() == 0)
+    }
+
     /// For streamed data: what each dataset's stream has read, filtered and skipped (over
     /// the whole run, a resumed run's replay included); empty otherwise.
     pub fn stream_stats(&self) -> &[SourceStats] {
@@ -336,6 +481,10 @@ impl<'a> Trainer<'a> {
         &self.history
     }
 }
+
+/// Gradient values per all-reduce of [`Trainer::sync_gradients`] (25 MiB of float32, DDP's
+/// default bucket size).
+const BUCKET_FLOATS: i64 = 25 * 1024 * 1024 / 4;
 
 fn is_disc(name: &str) -> bool {
     name.starts_with("discriminator.")
