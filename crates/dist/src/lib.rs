@@ -184,6 +184,7 @@ extern "C" {
     fn hamer_dist_gloo_new(host: *const c_char, port: u16, is_server: c_int, rank: c_int, world: c_int, timeout_ms: i64, prefix: *const c_char, interface_name: *const c_char, err: *mut *mut c_char) -> *mut RawGroup;
     fn hamer_dist_group_free(g: *mut RawGroup);
     fn hamer_dist_allreduce_sum(g: *mut RawGroup, t: *mut std::ffi::c_void, err: *mut *mut c_char) -> c_int;
+    fn hamer_dist_allreduce_sum_autograd(g: *mut RawGroup, t: *mut std::ffi::c_void, err: *mut *mut c_char) -> *mut std::ffi::c_void;
     fn hamer_dist_broadcast(g: *mut RawGroup, t: *mut std::ffi::c_void, root: c_int, err: *mut *mut c_char) -> c_int;
     fn hamer_dist_barrier(g: *mut RawGroup, err: *mut *mut c_char) -> c_int;
 }
@@ -285,6 +286,29 @@ impl ProcessGroup {
         let ptr = t.as_mut_ptr().cast();
         // SAFETY: `ptr` is tch's live `at::Tensor*`; the shim only reads the handle.
         self.call("all-reduce", |err| unsafe { hamer_dist_allreduce_sum(self.raw, ptr, err) })
+    }
+
+    /// The sum of `t` over the group as a new tensor that autograd differentiates: its
+    /// backward sums the incoming gradient over the group, so every rank's `t` receives the
+    /// gradient of every rank's loss (what a statistic shared by the ranks, such as
+    /// synchronised BatchNorm's, needs). Every rank must call it, and run the backward, in
+    /// the same order.
+    ///
+    /// # Errors
+    /// As [`ProcessGroup::all_reduce_sum`].
+    pub fn all_reduce_sum_autograd(&self, t: &tch::Tensor) -> Result<tch::Tensor, DistError> {
+        Self::check(t)?;
+        let mut err = std::ptr::null_mut();
+        let mut handle = t.shallow_clone();
+        let ptr = handle.as_mut_ptr().cast();
+        // SAFETY: `ptr` is tch's live `at::Tensor*`; the shim returns a new tensor handle
+        // (owned by the returned tch::Tensor) or null with an error.
+        let out = unsafe { hamer_dist_allreduce_sum_autograd(self.raw, ptr, &mut err) };
+        if out.is_null() {
+            return Err(DistError::C10d { what: "all-reduce (autograd)".into(), rank: self.rank, world: self.world, message: take_error(err) });
+        }
+        // SAFETY: a fresh `at::Tensor*` from the shim, owned from here on.
+        Ok(unsafe { tch::Tensor::from_ptr(out.cast()) })
     }
 
     /// Copies rank `root`'s `t` into every rank's `t`, in place.

@@ -2,10 +2,12 @@
 // client of a launcher's store, optionally under a prefix), a ProcessGroupGloo on it with
 // a timeout, and all-reduce (sum), broadcast and barrier on single CPU tensors. Tensors
 // are tch's handles (`at::Tensor*`). Every C++ exception becomes an error string the
-// caller frees with `hamer_dist_free_error`.
+// caller frees with `hamer_dist_free_error`. A differentiable all-reduce (an autograd
+// function whose backward all-reduces the gradient) serves synchronised BatchNorm.
 #include <torch/csrc/distributed/c10d/PrefixStore.hpp>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#include <torch/csrc/autograd/custom_function.h>
 
 #include <chrono>
 #include <cstdlib>
@@ -45,6 +47,34 @@ struct hamer_dist_group {
   c10::intrusive_ptr<c10d::ProcessGroupGloo> pg;
 };
 
+namespace {
+
+void allreduce_in_place(hamer_dist_group* g, at::Tensor& t) {
+  std::vector<at::Tensor> v{t};
+  g->pg->allreduce(v)->wait();
+}
+
+// The sum over the group as an autograd function: forward all-reduces the input, backward
+// all-reduces the incoming gradient (d(sum_q x_q)/d x_r = 1 for every rank's loss), so a
+// statistic summed over the ranks (synchronised BatchNorm) gets the whole batch's gradient.
+// The group's pointer travels as an integer in the saved data.
+struct AllReduceSum : public torch::autograd::Function<AllReduceSum> {
+  static at::Tensor forward(torch::autograd::AutogradContext* ctx, const at::Tensor& x, int64_t group) {
+    ctx->saved_data["group"] = group;
+    at::Tensor y = x.detach().contiguous().clone();
+    allreduce_in_place(reinterpret_cast<hamer_dist_group*>(group), y);
+    return y;
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx, torch::autograd::variable_list grads) {
+    auto* g = reinterpret_cast<hamer_dist_group*>(ctx->saved_data["group"].toInt());
+    at::Tensor gy = grads[0].contiguous().clone();
+    allreduce_in_place(g, gy);
+    return {gy, at::Tensor()};
+  }
+};
+
+}  // namespace
+
 extern "C" {
 
 void hamer_dist_free_error(char* err) { std::free(err); }
@@ -82,9 +112,14 @@ void hamer_dist_group_free(hamer_dist_group* g) { delete g; }
 
 int hamer_dist_allreduce_sum(hamer_dist_group* g, at::Tensor* t, char** err) {
   return guarded(err, [&] {
-    std::vector<at::Tensor> v{*t};
-    g->pg->allreduce(v)->wait();
+    allreduce_in_place(g, *t);
   });
+}
+
+at::Tensor* hamer_dist_allreduce_sum_autograd(hamer_dist_group* g, at::Tensor* t, char** err) {
+  at::Tensor* out = nullptr;
+  guarded(err, [&] { out = new at::Tensor(AllReduceSum::apply(*t, reinterpret_cast<int64_t>(g))); });
+  return out;
 }
 
 int hamer_dist_broadcast(hamer_dist_group* g, at::Tensor* t, int root, char** err) {

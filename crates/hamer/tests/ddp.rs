@@ -4,7 +4,8 @@
 //! steps of the `micro` preset (to float32 rounding), with and without a stop-and-resume in
 //! the middle; two ranks started with the variables `srun` sets train too, and when one is
 //! killed the other stops with an error naming what happened while the last checkpoint stays
-//! resumable; what the group cannot train yet is refused.
+//! resumable; a BatchNorm backbone trains with its statistics synchronised over the ranks
+//! (SyncBN) and takes the one-process step; what the group cannot train yet is refused.
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -147,7 +148,7 @@ fn slurm_style_ranks_train_and_a_killed_rank_stops_the_other() {
     let run = tmp.path().join("run");
     let args = ["train", "--config", s(&cfg), "--data", s(&data), "--out", s(&run), "--steps", "100000", "--quiet", "--threads", "1"];
     let port = free_port();
-    let mut r0 = slurm_rank(0, &port, &args);
+    let r0 = slurm_rank(0, &port, &args);
     let mut r1 = slurm_rank(1, &port, &args);
     // Kill rank 1 once rank 0 has written a checkpoint.
     let t0 = Instant::now();
@@ -186,7 +187,7 @@ fn what_the_group_cannot_train_yet_is_refused() {
     let (data, cfg) = setup(tmp.path());
     let odd = tmp.path().join("odd.toml");
     std::fs::write(&odd, std::fs::read_to_string(&cfg).unwrap().replace("\nbatch_size = 16\n", "\nbatch_size = 15\n")).unwrap();
-    for (config, want) in [(s(&odd).to_string(), "the global batch of 15 does not split over 2 ranks"), ("smoke_resnet".to_string(), "BatchNorm layers")] {
+    for (config, want) in [(s(&odd).to_string(), "the global batch of 15 does not split over 2 ranks"), ("smoke_resnet_keypoints".to_string(), "BatchNorm outside the backbone is not synchronised")] {
         let port = free_port();
         let run = tmp.path().join(format!("run-{}", want.len()));
         let args = ["train", "--config", &config, "--data", s(&data), "--out", s(&run), "--steps", "2", "--quiet"];
@@ -196,4 +197,34 @@ fn what_the_group_cannot_train_yet_is_refused() {
             assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(want), "{}", text(o));
         }
     }
+}
+
+#[test]
+fn batchnorm_backbones_take_the_one_process_step_with_synchronised_statistics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let o = hamer().args(["synth", "--domain", "studio", "--count", "32", "--seed", "1", "--image-size", "128", "--spp", "1", "--out", s(&data)]).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let o = hamer().args(["train", "--print-config", "smoke_resnet"]).output().unwrap();
+    let cfg = String::from_utf8_lossy(&o.stdout).replace("\nbatch_size = 8\n", "\nbatch_size = 16\n");
+    assert!(cfg.contains("\nbatch_size = 16\n"));
+    let path = tmp.path().join("resnet.toml");
+    std::fs::write(&path, cfg).unwrap();
+    let one = tmp.path().join("one");
+    let o = hamer().args(["train", "--config", s(&path), "--data", s(&data), "--out", s(&one), "--steps", "1", "--quiet", "--threads", "1"]).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let two = tmp.path().join("two");
+    let port = free_port();
+    let o = Command::new(torchrun())
+        .args(["--no-python", "--nproc_per_node=2", "--master_port", &port, env!("CARGO_BIN_EXE_hamer"), "train", "--config", s(&path), "--data", s(&data), "--out", s(&two), "--steps", "1", "--quiet", "--threads", "1"])
+        .env_remove("RANK")
+        .env_remove("SLURM_PROCID")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    // The weights and the BatchNorm running statistics after one step of the global batch:
+    // each rank normalised with the whole batch's statistics and got its whole gradient.
+    let d = max_diff(&one.join("model.safetensors"), &two.join("model.safetensors"));
+    eprintln!("ResNet, one process vs two ranks after one step: max |difference| = {d:e}");
+    assert!(d < 1e-4, "two ranks end {d} away from one process");
 }

@@ -109,6 +109,8 @@ impl Config {
 pub struct BatchNorm2d {
     bn: nn::BatchNorm,
     num_batches_tracked: Tensor,
+    eps: f64,
+    momentum: f64,
 }
 
 impl BatchNorm2d {
@@ -124,7 +126,90 @@ impl BatchNorm2d {
         let bn = nn::batch_norm2d(&p, channels, bn_cfg);
         let counter = Tensor::zeros([], (Kind::Int64, p.device()));
         let num_batches_tracked = p.add("num_batches_tracked", counter, false);
-        Self { bn, num_batches_tracked }
+        Self { bn, num_batches_tracked, eps: cfg.bn_eps, momentum: cfg.bn_momentum }
+    }
+}
+
+/// Sums per-channel statistics over the processes of a data-parallel run, differentiably
+/// (a sum whose backward sums the gradient over the processes), for synchronised BatchNorm
+/// ([`set_sync_batch_norm`]).
+pub trait StatsReducer {
+    /// The sum of `t` (a 1-D float tensor) over the processes.
+    ///
+    /// # Errors
+    /// Why the sum could not be made (a process gone, a timeout).
+    fn sum(&self, t: &Tensor) -> Result<Tensor, String>;
+}
+
+/// This thread's synchronised-BatchNorm reducer and the first error of its sums.
+struct SyncState {
+    reducer: std::sync::Arc<dyn StatsReducer>,
+    error: Option<String>,
+}
+
+thread_local! {
+    static SYNC_BN: std::cell::RefCell<Option<SyncState>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Makes the BatchNorm layers this thread runs in training use the statistics of the
+/// whole data-parallel batch (PyTorch's `SyncBatchNorm`): each layer sums the per-channel
+/// count and `Σx`, then `Σ(x − mean)²`, over the processes through `reducer` (whose
+/// backward sums the gradient over them, so every process's input gets the whole batch's
+/// gradient), normalises with the global mean and (biased) variance and updates its running statistics
+/// with them (the running variance unbiased by the global count). `None` ends it.
+pub fn set_sync_batch_norm(reducer: Option<std::sync::Arc<dyn StatsReducer>>) {
+    SYNC_BN.with(|s| *s.borrow_mut() = reducer.map(|reducer| SyncState { reducer, error: None }));
+}
+
+/// The first error of the synchronised layers' sums since the last call (their output is
+/// then this process's own statistics' and must not be trusted).
+pub fn take_sync_batch_norm_error() -> Option<String> {
+    SYNC_BN.with(|s| s.borrow_mut().as_mut().and_then(|st| st.error.take()))
+}
+
+impl BatchNorm2d {
+    /// The synchronised training forward (see [`set_sync_batch_norm`]); `None` when this
+    /// thread has no reducer.
+    fn forward_sync(&self, xs: &Tensor) -> Option<Tensor> {
+        SYNC_BN.with(|s| {
+            let mut guard = s.borrow_mut();
+            let st = guard.as_mut()?;
+            let c = xs.size()[1];
+            let count = (xs.numel() as i64 / c.max(1)) as f64;
+            let x = xs.to_kind(Kind::Float);
+            let dims = [0i64, 2, 3];
+            let mut sum = |t: Tensor| match st.reducer.sum(&t) {
+                Ok(g) => g,
+                Err(e) => {
+                    st.error.get_or_insert(e);
+                    t
+                }
+            };
+            // Two passes, as BatchNorm itself computes them: the global mean, then the
+            // global sum of squared deviations from it (no cancellation in E[x²] − E[x]²).
+            let s1 = sum(Tensor::cat(&[x.sum_dim_intlist(dims.as_slice(), false, Kind::Float), Tensor::from_slice(&[count as f32])], 0));
+            let total = s1.double_value(&[c]);
+            let mean = s1.narrow(0, 0, c) / total;
+            let shape = [1, c, 1, 1];
+            let centred = &x - mean.view(shape);
+            let var = sum((&centred * &centred).sum_dim_intlist(dims.as_slice(), false, Kind::Float)) / total;
+            tch::no_grad(|| {
+                let m = self.momentum;
+                let unbiased = var.detach() * (total / (total - 1.0).max(1.0));
+                let mut rm = self.bn.running_mean.shallow_clone();
+                let _ = rm.g_mul_scalar_(1.0 - m).g_add_(&(mean.detach() * m));
+                let mut rv = self.bn.running_var.shallow_clone();
+                let _ = rv.g_mul_scalar_(1.0 - m).g_add_(&(unbiased * m));
+            });
+            let mut y = centred * (&var + self.eps).rsqrt().view(shape);
+            if let Some(w) = &self.bn.ws {
+                y *= w.view(shape);
+            }
+            if let Some(b) = &self.bn.bs {
+                y += b.view(shape);
+            }
+            Some(y.to_kind(xs.kind()))
+        })
     }
 }
 
@@ -137,6 +222,9 @@ impl ModuleT for BatchNorm2d {
                 let mut counter = self.num_batches_tracked.shallow_clone();
                 let _ = counter.g_add_scalar_(1);
             });
+            if let Some(y) = self.forward_sync(xs) {
+                return y;
+            }
         }
         self.bn.forward_t(xs, train)
     }

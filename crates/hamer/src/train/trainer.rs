@@ -224,7 +224,7 @@ impl<'a> Trainer<'a> {
             }
         };
         let loss = finite(l.double_value(&[]), step)?;
-        l.backward();
+        self.backward(&l)?;
         self.sync_gradients(&is_gen)?;
         self.opt.step(&is_gen, self.cfg.schedule.grad_clip);
         Ok((loss, LossTerms::Keypoints2d { keypoints_2d: loss }))
@@ -258,7 +258,7 @@ impl<'a> Trainer<'a> {
         let share = self.batch_share(bt.size);
         let total = if share == 1.0 { terms.total.shallow_clone() } else { &terms.total - &terms.adversarial * (weights.adversarial * (1.0 - share)) };
         let loss = finite(total.double_value(&[]), step)?;
-        total.backward();
+        self.backward(&total)?;
         self.sync_gradients(&is_gen)?;
         self.opt.step(&is_gen, clip);
         let mut discriminator = None;
@@ -386,8 +386,13 @@ impl<'a> Trainer<'a> {
         if self.device != Device::Cpu {
             return Err(bad("data-parallel training runs on the CPU (Gloo); NCCL for CUDA devices is not built yet".into()));
         }
-        if let Some(bn) = self.model.var_store().variables().keys().find(|k| k.ends_with(".running_mean")) {
-            return Err(bad(format!("the model has BatchNorm layers ({}): data-parallel training needs their statistics synchronised across ranks (SyncBN), not built yet; use a ViT backbone", bn.trim_end_matches(".running_mean"))));
+        // The backbones' BatchNorm layers are synchronised over the ranks (SyncBN); others
+        // (the keypoint objective's heatmap head) are not yet.
+        if let Some(bn) = self.model.var_store().variables().keys().find(|k| k.ends_with(".running_mean") && !k.starts_with("backbone.")) {
+            return Err(bad(format!("{}: BatchNorm outside the backbone is not synchronised over ranks yet", bn.trim_end_matches(".running_mean"))));
+        }
+        if self.model.var_store().variables().keys().any(|k| k.starts_with("backbone.") && k.ends_with(".running_mean")) {
+            vit::resnet::set_sync_batch_norm(Some(std::sync::Arc::new(GroupSum(group.clone()))));
         }
         // Rank 0's weights everywhere (a fresh run's are the same on every rank already; a
         // resumed run's are read from the same file; this makes it so whatever happened).
@@ -397,12 +402,25 @@ impl<'a> Trainer<'a> {
             for (name, t) in &names {
                 let mut c = t.detach().contiguous();
                 group.broadcast(&mut c, 0).map_err(|e| bad(format!("broadcasting {name}: {e}")))?;
-                let _ = t.shallow_clone().copy_(&c);
+                t.shallow_clone().copy_(&c);
             }
             Ok(())
         })?;
         self.group = Some(group);
         Ok(())
+    }
+
+    /// `loss.backward()` (synchronised BatchNorm's sums over the ranks run inside it); a
+    /// failed sum of the forward or the backward is an error, not a panic.
+    fn backward(&self, loss: &Tensor) -> Result<()> {
+        let fail = |message: String| {
+            let world = self.group.as_ref().map_or(1, |g| g.world_size());
+            TrainError::Distributed { message: format!("step {}: synchronised BatchNorm: {message}; a rank of the {world} has stopped or is too slow", self.step) }
+        };
+        if let Some(e) = vit::resnet::take_sync_batch_norm_error() {
+            return Err(fail(e));
+        }
+        loss.f_backward().map_err(|e| fail(e.to_string()))
     }
 
     /// This rank's part of the global batches.
@@ -446,7 +464,7 @@ impl<'a> Trainer<'a> {
                 let mut at = 0i64;
                 for t in bucket.iter() {
                     let n = t.numel() as i64;
-                    let _ = t.shallow_clone().copy_(&buf.narrow(0, at, n).view_as(t));
+                    t.shallow_clone().copy_(&buf.narrow(0, at, n).view_as(t));
                     at += n;
                 }
                 bucket.clear();
@@ -479,6 +497,15 @@ impl<'a> Trainer<'a> {
     /// The loss and validation curves of the whole run so far.
     pub fn history(&self) -> &History {
         &self.history
+    }
+}
+
+/// A process group as the sum synchronised BatchNorm needs.
+struct GroupSum(std::sync::Arc<dist::ProcessGroup>);
+
+impl vit::resnet::StatsReducer for GroupSum {
+    fn sum(&self, t: &Tensor) -> std::result::Result<Tensor, String> {
+        self.0.all_reduce_sum_autograd(t).map_err(|e| e.to_string())
     }
 }
 
