@@ -52,7 +52,7 @@ fn run() -> anyhow::Result<()> {
         // with the stream's start-up (reader threads, buffers) inside the timing.
         let start = Instant::now();
         let first = run * batches;
-        let mut loader = StreamLoader::spawn(mixture.clone(), LoaderConfig { seed: run as u64, ..cfg.clone() }, StreamPosition::default(), first, first + batches, 2);
+        let mut loader = StreamLoader::spawn(mixture.clone(), LoaderConfig { seed: run as u64, ..cfg.clone() }, StreamPosition::default(), first, first + batches, 2, data::loader::Shard::WHOLE);
         let mut hands = 0usize;
         while let Some(b) = loader.next_batch() {
             hands += b.map_err(anyhow::Error::msg)?.0.size;

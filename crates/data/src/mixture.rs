@@ -22,7 +22,8 @@
 //! shuffle buffer of [`Mixture::shuffle_buffer`] samples (HaMeR uses 100, before
 //! decoding) holding the undecoded bytes, then the hands of each sample's `data.pyd`
 //! through the filters; each hand that passes is one *slot*. Images are decoded only when
-//! a slot goes into a batch, in parallel. A sample whose pickle is malformed, a shard that
+//! a slot goes into a batch, in parallel (in a data-parallel run, each process decodes its
+//! own part of the batch). A sample whose pickle is malformed, a shard that
 //! ends early and an image that does not decode are skipped and counted with their key
 //! ([`SourceStats`]), never a crash; a dataset that yields no hand in a whole pass is an
 //! error naming it.
@@ -66,7 +67,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::augment::{make_crop, Perturbation, TrainCrop};
 use crate::hamer_tars::{expand_braces, filter_hand, parse_hands, read_shards, Event, FilterConfig, FilterCounts, HandRecord, RawSample, Skip, TarError, NUM_KEYPOINTS};
-use crate::loader::{Batch, LoaderConfig};
+use crate::loader::{Batch, LoaderConfig, Shard};
 use crate::rng::{key, sample_rng, Stream};
 use crate::sample::{HandLabels, ManoLabel, Sample};
 
@@ -672,46 +673,45 @@ pub fn slot_sample(mixture: &Mixture, slot: &Slot, rescale_factor: f32) -> Resul
     Ok(Sample { image, labels: slot_labels(&mixture.sources[slot.source].name, &slot.hand, rescale_factor) })
 }
 
-/// Makes the batch of `step` from the stream: `batch_size` draws, decoded and cropped in
-/// parallel with each crop's augmentation keyed by `(seed, step · batch_size + j)` as
-/// [`crate::loader::make_batch`] does; a draw whose image does not decode is skipped
-/// (counted) and replaced by the next draw.
+/// Makes the batch of `step` from the stream: `batch_size` draws, of which `shard`'s part
+/// ([`Shard::positions`]) is decoded and cropped in parallel, each crop's augmentation keyed by
+/// `(seed, step · batch_size + j)` with `j` its position in the whole batch, as
+/// [`crate::loader::make_batch_shard`] does. Every process of a data-parallel run draws the
+/// whole batch (reading pickles only for the others' parts), so their streams stay in step
+/// without talking to each other. A draw whose image does not decode is skipped (counted)
+/// and its position takes the next position of the same part whose image did decode (with
+/// its own augmentation), so a batch never draws more than `batch_size` hands.
 ///
 /// # Errors
-/// As [`MixtureStream::next_slot`].
-pub fn stream_batch(stream: &mut MixtureStream, mixture: &Mixture, cfg: &LoaderConfig, step: usize) -> Result<Batch, MixtureError> {
+/// As [`MixtureStream::next_slot`]; no image of the part decodes.
+pub fn stream_batch(stream: &mut MixtureStream, mixture: &Mixture, cfg: &LoaderConfig, step: usize, shard: Shard) -> Result<Batch, MixtureError> {
     let mut slots = Vec::with_capacity(cfg.batch_size);
     for _ in 0..cfg.batch_size {
         slots.push(stream.next_slot()?);
     }
-    let mut crops: Vec<Option<TrainCrop>> = vec![None; cfg.batch_size];
-    loop {
-        let todo: Vec<usize> = (0..cfg.batch_size).filter(|&j| crops[j].is_none()).collect();
-        if todo.is_empty() {
-            break;
-        }
-        let made: Vec<(usize, Result<TrainCrop, String>)> = todo
-            .par_iter()
-            .map(|&j| {
-                let crop = slot_sample(mixture, &slots[j], cfg.rescale_factor).map(|s| {
-                    let mut rng = sample_rng(cfg.seed, Stream::Augment, (step * cfg.batch_size + j) as u64);
-                    let p = Perturbation::draw(&cfg.augment, &mut rng);
-                    make_crop(&s, cfg.rescale_factor, cfg.crop_size, &p)
-                });
-                (j, crop)
-            })
-            .collect();
-        for (j, crop) in made {
-            match crop {
-                Ok(c) => crops[j] = Some(c),
-                Err(reason) => {
-                    let bad = std::mem::replace(&mut slots[j], stream.next_slot()?);
-                    stream.skip_image(&bad, reason);
-                }
-            }
+    let positions: Vec<usize> = shard.positions(cfg.batch_size).collect();
+    let decoded: Vec<Result<Sample, String>> = positions.par_iter().map(|&j| slot_sample(mixture, &slots[j], cfg.rescale_factor)).collect();
+    let good: Vec<usize> = (0..positions.len()).filter(|&i| decoded[i].is_ok()).collect();
+    for (i, d) in decoded.iter().enumerate() {
+        if let Err(reason) = d {
+            stream.skip_image(&slots[positions[i]], reason.clone());
         }
     }
-    let crops: Vec<TrainCrop> = crops.into_iter().map(|c| c.expect("every slot made")).collect();
+    if good.is_empty() && !positions.is_empty() {
+        return Err(MixtureError::Spec(format!("step {step}: no image of the batch's {} draws decodes", positions.len())));
+    }
+    // The sample each position crops: its own, or the next one of the part that decoded.
+    let source = |i: usize| -> usize { if decoded[i].is_ok() { i } else { good.iter().copied().find(|&g| g > i).unwrap_or(good[0]) } };
+    let crops: Vec<TrainCrop> = (0..positions.len())
+        .into_par_iter()
+        .map(|i| {
+            let j = positions[i];
+            let sample = decoded[source(i)].as_ref().expect("a decoded source");
+            let mut rng = sample_rng(cfg.seed, Stream::Augment, (step * cfg.batch_size + j) as u64);
+            let p = Perturbation::draw(&cfg.augment, &mut rng);
+            make_crop(sample, cfg.rescale_factor, cfg.crop_size, &p)
+        })
+        .collect();
     Ok(Batch::from_crops(step, &crops))
 }
 
@@ -734,8 +734,9 @@ impl std::fmt::Debug for StreamLoader {
 }
 
 impl StreamLoader {
-    /// Starts at `position` (the one recorded after batch `start - 1`).
-    pub fn spawn(mixture: Arc<Mixture>, cfg: LoaderConfig, position: StreamPosition, start: usize, end: usize, prefetch: usize) -> StreamLoader {
+    /// Starts at `position` (the one recorded after batch `start - 1`), making `shard`'s part
+    /// of each batch ([`stream_batch`]).
+    pub fn spawn(mixture: Arc<Mixture>, cfg: LoaderConfig, position: StreamPosition, start: usize, end: usize, prefetch: usize, shard: Shard) -> StreamLoader {
         let (tx, rx) = sync_channel(prefetch.max(1));
         let stats = Arc::new(Mutex::new(Vec::new()));
         let shared = stats.clone();
@@ -750,7 +751,7 @@ impl StreamLoader {
                     }
                 };
                 for step in start..end {
-                    let made = stream_batch(&mut stream, &mixture, &cfg, step).map(|b| (b, stream.position())).map_err(|e| e.to_string());
+                    let made = stream_batch(&mut stream, &mixture, &cfg, step, shard).map(|b| (b, stream.position())).map_err(|e| e.to_string());
                     if let Ok(mut s) = shared.lock() {
                         *s = stream.stats();
                     }

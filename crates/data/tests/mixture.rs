@@ -4,7 +4,7 @@ use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use data::hamer_tars::{FilterConfig, TarReader};
-use data::loader::LoaderConfig;
+use data::loader::{LoaderConfig, Shard};
 use data::mixture::{first_labels, stream_batch, Mixture, MixtureError, MixtureStream, StreamLoader, StreamPosition, MIX_ALL};
 
 fn fixture(name: &str) -> PathBuf {
@@ -108,7 +108,7 @@ fn batches_from_the_stream_are_deterministic_and_resume_exactly() {
     let toml = "[datasets.FREIHAND-TRAIN]\nweight = 1\n[datasets.RHD-TRAIN]\nweight = 1\n";
     let m = std::sync::Arc::new(Mixture::from_toml(root.path(), toml, "mix.toml").unwrap());
     let cfg = LoaderConfig { seed: 5, batch_size: 4, crop_size: 32, rescale_factor: 2.0, augment: data::augment::AugmentConfig::hamer() };
-    let mut loader = StreamLoader::spawn(m.clone(), cfg.clone(), StreamPosition::default(), 0, 6, 2);
+    let mut loader = StreamLoader::spawn(m.clone(), cfg.clone(), StreamPosition::default(), 0, 6, 2, Shard::WHOLE);
     let all: Vec<_> = std::iter::from_fn(|| loader.next_batch()).map(Result::unwrap).collect();
     assert_eq!(all.len(), 6);
     let stats = loader.stats.lock().unwrap().clone();
@@ -119,14 +119,25 @@ fn batches_from_the_stream_are_deterministic_and_resume_exactly() {
     assert_eq!(p.draws, 24);
     assert!(b.images.iter().all(|v| v.is_finite()));
     // Resume after batch 2 from its recorded position.
-    let mut resumed = StreamLoader::spawn(m.clone(), cfg.clone(), all[2].1.clone(), 3, 6, 2);
+    let mut resumed = StreamLoader::spawn(m.clone(), cfg.clone(), all[2].1.clone(), 3, 6, 2, Shard::WHOLE);
     for want in &all[3..] {
         assert_eq!(&resumed.next_batch().unwrap().unwrap(), want);
     }
     // The same as making them directly.
     let mut stream = MixtureStream::new(&m, 5, &StreamPosition::default()).unwrap();
-    let first = stream_batch(&mut stream, &m, &cfg, 0).unwrap();
+    let first = stream_batch(&mut stream, &m, &cfg, 0, Shard::WHOLE).unwrap();
     assert_eq!(first, all[0].0);
+    // The parts of a batch made by two ranks' streams are the whole batch, and both streams
+    // end at the same position (each draws the whole batch).
+    let parts: Vec<(data::loader::Batch, StreamPosition)> = (0..2)
+        .map(|rank| {
+            let mut s = MixtureStream::new(&m, 5, &StreamPosition::default()).unwrap();
+            (stream_batch(&mut s, &m, &cfg, 0, Shard { rank, world: 2 }).unwrap(), s.position())
+        })
+        .collect();
+    assert_eq!([parts[0].0.images.clone(), parts[1].0.images.clone()].concat(), first.images);
+    assert_eq!(parts[0].1, parts[1].1);
+    assert_eq!(parts[0].1.draws, 4);
     // Labels for the mean parameters: the stream's first hands, images not decoded.
     let labels = first_labels(&m, 5, 4, 2.0).unwrap();
     assert_eq!(labels.len(), 4);
@@ -204,4 +215,43 @@ fn mixture_descriptions_are_checked() {
     assert_eq!(m.sources.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(), ["FREIHAND-TRAIN", "MINE"]);
     assert!((m.probabilities()[1] - 2.0 / 3.0).abs() < 1e-12);
     assert_ne!(m.fingerprint(), Mixture { fraction: 0.25, ..m.clone() }.fingerprint());
+}
+
+#[test]
+fn an_image_that_does_not_decode_is_counted_and_its_position_filled_from_the_batch() {
+    let root = release(&["freihand-train"]);
+    let dir = root.path().join("dataset_tars/freihand-train");
+    // A shard whose one sample has a valid pickle (a fixture sample's) and a corrupt image.
+    let mut archive = tar::Archive::new(std::fs::File::open(dir.join("000000.tar")).unwrap());
+    let mut pyd = None;
+    for e in archive.entries().unwrap() {
+        let mut e = e.unwrap();
+        if e.path().unwrap().to_string_lossy().ends_with(".data.pyd") && pyd.is_none() {
+            let mut b = Vec::new();
+            std::io::Read::read_to_end(&mut e, &mut b).unwrap();
+            pyd = Some(b);
+        }
+    }
+    std::fs::remove_file(dir.join("000001.tar")).unwrap();
+    let mut b = tar::Builder::new(std::fs::File::create(dir.join("000001.tar")).unwrap());
+    for (name, data) in [("bad/k9.jpg", b"\xff\xd8 not a jpeg".to_vec()), ("bad/k9.data.pyd", pyd.unwrap())] {
+        let mut h = tar::Header::new_gnu();
+        h.set_size(data.len() as u64);
+        h.set_mode(0o644);
+        h.set_cksum();
+        b.append_data(&mut h, name, &data[..]).unwrap();
+    }
+    b.finish().unwrap();
+    drop(b);
+    let m = Mixture::from_toml(root.path(), "shuffle_buffer = 1\n[datasets.FREIHAND-TRAIN]\nweight = 1\n", "mix.toml").unwrap();
+    let cfg = LoaderConfig { seed: 2, batch_size: 8, crop_size: 32, rescale_factor: 2.0, augment: data::augment::AugmentConfig::none() };
+    let mut stream = MixtureStream::new(&m, 2, &StreamPosition::default()).unwrap();
+    for step in 0..6 {
+        let batch = stream_batch(&mut stream, &m, &cfg, step, Shard::WHOLE).unwrap();
+        assert_eq!(batch.size, 8);
+    }
+    // Exactly batch_size draws per batch, whatever failed.
+    assert_eq!(stream.position().draws, 48);
+    let st = &stream.stats()[0];
+    assert!(st.skips.iter().any(|k| k.key == "bad/k9" && k.reason.starts_with("image:")), "{:?}", st.skips);
 }

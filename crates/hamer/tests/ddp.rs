@@ -228,3 +228,47 @@ fn batchnorm_backbones_take_the_one_process_step_with_synchronised_statistics() 
     eprintln!("ResNet, one process vs two ranks after one step: max |difference| = {d:e}");
     assert!(d < 1e-4, "two ranks end {d} away from one process");
 }
+
+#[test]
+fn two_ranks_stream_hamers_shards_as_one_process_does() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("hamer_training_data");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/hamer_data/tars");
+    for d in data::mixture::MIX_ALL {
+        let dir = root.join("dataset_tars").join(d.folder);
+        std::fs::create_dir_all(&dir).unwrap();
+        for shard in ["000000.tar", "000001.tar"] {
+            std::fs::copy(fixture.join(shard), dir.join(shard)).unwrap();
+        }
+    }
+    let spec = format!("hamer-tars:{}", s(&root));
+    let o = hamer().args(["train", "--print-config", "micro"]).output().unwrap();
+    let cfg = tmp.path().join("cfg.toml");
+    std::fs::write(&cfg, String::from_utf8_lossy(&o.stdout).replace("\nbatch_size = 8\n", "\nbatch_size = 16\n")).unwrap();
+    let one = tmp.path().join("one");
+    let o = hamer().args(["train", "--config", s(&cfg), "--data", &spec, "--out", s(&one), "--steps", "6", "--quiet", "--threads", "1"]).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let run = |out: &Path, extra: &[&str]| {
+        let port = free_port();
+        let o = Command::new(torchrun())
+            .args(["--no-python", "--nproc_per_node=2", "--master_port", &port, env!("CARGO_BIN_EXE_hamer"), "train", "--config", s(&cfg), "--data", &spec, "--out", s(out), "--steps", "6", "--quiet", "--threads", "1"])
+            .args(extra)
+            .env_remove("RANK")
+            .env_remove("SLURM_PROCID")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        text(&o)
+    };
+    let two = tmp.path().join("two");
+    run(&two, &[]);
+    let d = max_diff(&one.join("model.safetensors"), &two.join("model.safetensors"));
+    eprintln!("streamed shards, one process vs two ranks after 6 steps: max |weight difference| = {d:e}");
+    assert!(d < 1e-4, "two ranks end {d} away from one process");
+    // Stopped at step 3 and resumed: every rank's stream continues from the saved position.
+    let split = tmp.path().join("split");
+    run(&split, &["--stop-after", "3"]);
+    let log = run(&split, &["--resume"]);
+    assert!(log.contains("resumed from step 3"), "{log}");
+    assert_eq!(max_diff(&two.join("model.safetensors"), &split.join("model.safetensors")), 0.0);
+}

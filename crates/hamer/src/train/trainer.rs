@@ -188,7 +188,7 @@ impl<'a> Trainer<'a> {
             let loader_cfg = LoaderConfig { seed: c.seed, batch_size: c.schedule.batch_size, crop_size: c.model.image_size as usize, rescale_factor: c.rescale_factor, augment: c.augment.clone() };
             let batches = match &self.data.stream {
                 None => Batches::Memory(Loader::spawn_shard(self.data.samples.clone(), self.data.subset.shared(), loader_cfg, step, end, 2, self.shard())),
-                Some(m) => Batches::Stream(StreamLoader::spawn(m.clone(), loader_cfg, self.stream_position.clone(), step, end, 2)),
+                Some(m) => Batches::Stream(StreamLoader::spawn(m.clone(), loader_cfg, self.stream_position.clone(), step, end, 2, self.shard())),
             };
             self.loader = Some((batches, end));
         }
@@ -372,16 +372,13 @@ impl<'a> Trainer<'a> {
     ///
     /// # Errors
     /// [`TrainError::Distributed`] for what the group cannot train yet (a batch size the
-    /// world does not divide, streamed data, a CUDA device, BatchNorm layers, which need
-    /// synchronised statistics) or a failed broadcast.
+    /// world does not divide, a CUDA device, BatchNorm outside the backbone) or a failed
+    /// broadcast.
     pub fn join(&mut self, group: std::sync::Arc<dist::ProcessGroup>) -> Result<()> {
         let world = group.world_size();
         let bad = |message: String| TrainError::Distributed { message };
         if self.cfg.schedule.batch_size % world != 0 {
             return Err(bad(format!("the global batch of {} does not split over {world} ranks", self.cfg.schedule.batch_size)));
-        }
-        if self.data.stream.is_some() {
-            return Err(bad("data-parallel training of streamed shards is not supported yet: train on a stored dataset".into()));
         }
         if self.device != Device::Cpu {
             return Err(bad("data-parallel training runs on the CPU (Gloo); NCCL for CUDA devices is not built yet".into()));
