@@ -97,12 +97,10 @@ impl RealData {
     /// # Errors
     /// A release or mixture file that cannot be read (naming what is missing).
     pub fn new(spec: &str, vit: Option<PathBuf>, resnet: Option<PathBuf>) -> Result<Self> {
-        let mixture = match spec.rsplit_once(',') {
-            Some((root, file)) if file.ends_with(".toml") => {
-                let text = std::fs::read_to_string(file).with_context(|| format!("reading the mixture file {file}"))?;
-                data::mixture::Mixture::from_toml(Path::new(root), &text, file)?
-            }
-            _ => data::mixture::Mixture::mix_all(Path::new(spec))?,
+        // Not a release or a mixture file: mix_all's error names what is missing.
+        let mixture = match data::mixture::Mixture::from_release_arg(spec)? {
+            Some(m) => m,
+            None => data::mixture::Mixture::mix_all(Path::new(spec))?,
         };
         for path in vit.iter().chain(&resnet) {
             anyhow::ensure!(path.is_file(), "backbone weights {} do not exist", path.display());

@@ -552,6 +552,13 @@ pub(crate) struct RawSample {
     pub(crate) members: BTreeMap<String, Vec<u8>>,
 }
 
+impl RawSample {
+    /// The image member's bytes (`jpg`, `jpeg` or `png`, webdataset's `jpg;jpeg;png`).
+    pub(crate) fn image(&self) -> Option<&[u8]> {
+        ["jpg", "jpeg", "png"].iter().find_map(|e| self.members.get(*e)).map(Vec::as_slice)
+    }
+}
+
 /// Expands shell-style brace patterns as webdataset's `braceexpand` does:
 /// `{000000..000130}` (zero-padded numeric ranges, inclusive) and `{a,b}` lists, nested and
 /// repeated; `~` and `$VAR` are not expanded.
@@ -631,7 +638,7 @@ pub struct Sample {
 
 /// Decodes a raw sample; errors are the skip reason.
 fn decode_sample(raw: RawSample) -> Result<Sample, String> {
-    let image_bytes = ["jpg", "jpeg", "png"].iter().find_map(|e| raw.members.get(*e)).ok_or("no jpg, jpeg or png member")?;
+    let image_bytes = raw.image().ok_or("no jpg, jpeg or png member")?;
     let data = raw.members.get("data.pyd").ok_or("no data.pyd member")?;
     let hands = parse_hands(data)?;
     let decoded = image::load_from_memory(image_bytes).map_err(|e| format!("image: {e}"))?;

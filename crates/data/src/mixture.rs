@@ -275,6 +275,25 @@ impl Mixture {
         Ok(m)
     }
 
+    /// The mixture a `ROOT[,MIX.toml]` argument names: `ROOT,MIX.toml` is the mixture the
+    /// file describes over ROOT ([`Mixture::from_toml`]), a folder holding `dataset_tars/`
+    /// or any `mix_all` folder is HaMeR's `mix_all` ([`Mixture::mix_all`]); `None` for
+    /// anything else (shard patterns, say).
+    ///
+    /// # Errors
+    /// An unreadable mixture file, or the errors of the two constructors.
+    pub fn from_release_arg(arg: &str) -> Result<Option<Mixture>, MixtureError> {
+        if let Some((root, file)) = arg.rsplit_once(',').filter(|(_, f)| f.ends_with(".toml")) {
+            let text = std::fs::read_to_string(file).map_err(|e| MixtureError::Spec(format!("reading the mixture file {file}: {e}")))?;
+            return Mixture::from_toml(Path::new(root), &text, file).map(Some);
+        }
+        let root = Path::new(arg);
+        if root.is_dir() && (root.join("dataset_tars").is_dir() || MIX_ALL.iter().any(|d| root.join(d.folder).is_dir())) {
+            return Mixture::mix_all(root).map(Some);
+        }
+        Ok(None)
+    }
+
     /// One dataset of shards (patterns or folders, `;`-separated), weight 1.
     ///
     /// # Errors
@@ -537,7 +556,7 @@ impl SourceStream {
                     continue;
                 }
             };
-            if !["jpg", "jpeg", "png"].iter().any(|e| raw.members.contains_key(*e)) {
+            if raw.image().is_none() {
                 self.stats.skip(Skip { shard, key: raw.key.clone(), reason: "no jpg, jpeg or png member".into() });
                 continue;
             }
@@ -668,7 +687,7 @@ pub fn slot_labels(name: &str, h: &HandRecord, rescale_factor: f32) -> HandLabel
 /// # Errors
 /// The reason the image does not decode.
 pub fn slot_sample(mixture: &Mixture, slot: &Slot, rescale_factor: f32) -> Result<Sample, String> {
-    let bytes = ["jpg", "jpeg", "png"].iter().find_map(|e| slot.sample.members.get(*e)).ok_or("no jpg, jpeg or png member")?;
+    let bytes = slot.sample.image().ok_or("no jpg, jpeg or png member")?;
     let image = image::load_from_memory(bytes).map_err(|e| format!("image: {e}"))?.to_rgb8();
     Ok(Sample { image, labels: slot_labels(&mixture.sources[slot.source].name, &slot.hand, rescale_factor) })
 }

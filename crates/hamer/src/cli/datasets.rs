@@ -210,13 +210,9 @@ impl DataSpec {
         let DataSpec::HamerTars { spec } = self else {
             return Ok(None);
         };
-        let mut m = match spec.rsplit_once(',') {
-            Some((root, file)) if file.ends_with(".toml") => {
-                let text = std::fs::read_to_string(file).with_context(|| format!("reading the mixture file {file}"))?;
-                Mixture::from_toml(Path::new(root), &text, file)?
-            }
-            _ if Path::new(spec).is_dir() && (Path::new(spec).join("dataset_tars").is_dir() || data::mixture::MIX_ALL.iter().any(|d| Path::new(spec).join(d.folder).is_dir())) => Mixture::mix_all(Path::new(spec))?,
-            _ => Mixture::single("hamer-tars", spec)?,
+        let mut m = match Mixture::from_release_arg(spec)? {
+            Some(m) => m,
+            None => Mixture::single("hamer-tars", spec)?,
         };
         m.fraction = fraction;
         m.validate().map_err(|e| anyhow::anyhow!("dataset hamer-tars:{spec}: {e}"))?;
